@@ -20,7 +20,8 @@ examples:
   slamcmp run                          run the quick suite, write the report, print its path
   slamcmp run standard --jobs 2        every catalogue scenario, 20 seeds
   slamcmp run quick --estimator ekf --seeds 2 --out results/ekf
-  slamcmp check results/quick          compare a run against bench/thresholds.toml
+  slamcmp check results/quick          compare a run with its suite's baseline
+  slamcmp check DIR --rebaseline       write the suite's baseline from the run in DIR
   slamcmp dataset generate loop --seed 1 --out d1
   slamcmp dataset plot d1 --out d1.png
   slamcmp list scenarios
@@ -45,7 +46,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
         rows = [
             (s.name, f"[{s.family}{', oracle' if s.oracle else ''}] {s.summary}")
-            for s in registry.SPECS.values()
+            for s in registry.specs()
         ]
     else:
         from slamcmp import config
@@ -121,7 +122,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     mode.add_argument("--resume", action="store_true", help="finish the missing trials of DIR")
     mode.add_argument("--force", action="store_true", help="delete DIR and start again")
     p.add_argument("--executor", choices=["process", "serial", "dask"], default="process")
-    p.add_argument("--scheduler", help="Dask scheduler address (with --executor dask)")
+    p.add_argument("--scheduler", help="Dask scheduler address (with --executor dask; without "
+                   "it a local cluster of --jobs worker processes is started)")
     p.add_argument("--no-report", action="store_true", help="do not build the HTML report")
     p.add_argument("--progress", choices=["auto", "bar", "lines", "none"], default="auto")
     p.set_defaults(func=_cmd_run)
@@ -130,8 +132,6 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from slamcmp import runner
 
-    if args.executor == "dask" and not args.scheduler:
-        raise UsageError("--executor dask needs --scheduler ADDRESS")
     if args.seeds is not None and args.seeds < 1:
         raise UsageError(f"--seeds must be at least 1, got {args.seeds}")
     if args.jobs < 0:
@@ -170,9 +170,24 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _add_check(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("check", help="evaluate regression thresholds on a run directory")
+    p = sub.add_parser(
+        "check",
+        help="judge a run against its suite's baseline (or --rebaseline: make the baseline)",
+        description="Compare a run directory with the baseline of its suite under the rules "
+        "file; a run of another configuration is refused (exit 2). With --rebaseline, write "
+        "the baseline from this run instead (see docs/thresholds.md).",
+    )
     p.add_argument("dir", type=Path)
-    p.add_argument("--thresholds", type=Path, help="thresholds TOML (default: the packaged one)")
+    p.add_argument(
+        "--baseline",
+        type=Path,
+        help="baseline JSON (default: the packaged one of the run's suite); with --rebaseline, "
+        "the file to write",
+    )
+    p.add_argument("--rules", type=Path, help="rules TOML (default: the packaged rules.toml)")
+    p.add_argument(
+        "--rebaseline", action="store_true", help="write the baseline of DIR's suite from DIR"
+    )
     p.add_argument("--summary", type=Path, help="markdown summary path (default DIR/check.md)")
     p.set_defaults(func=_cmd_check)
 
@@ -180,7 +195,18 @@ def _add_check(sub: argparse._SubParsersAction) -> None:
 def _cmd_check(args: argparse.Namespace) -> int:
     from slamcmp import checks
 
-    outcome = checks.check(args.dir, thresholds=args.thresholds, summary_path=args.summary)
+    if args.rebaseline:
+        if args.summary is not None:
+            raise UsageError("--summary has no effect with --rebaseline")
+        path, made = checks.rebaseline(args.dir, out=args.baseline, rules=args.rules)
+        print(
+            f"wrote {path}: baseline of suite {made.suite} ({len(made.rows)} rows, "
+            f"{made.config_digest[:19]}) from {args.dir}"
+        )
+        return 0
+    outcome = checks.check(
+        args.dir, baseline=args.baseline, rules=args.rules, summary_path=args.summary
+    )
     print(outcome.table())
     return 0 if outcome.passed else 1
 

@@ -22,6 +22,7 @@ the same way)::
     name = "isam2-nocov"        # label
     kind = "isam2"              # registry name (defaults to name)
     options = { compute_covariance = false }
+    # module = "mypkg.my_estimator"   # optional: a module of your own that registers `kind`
 
     [metrics]                   # options of slamcmp.metrics (MetricOptions fields)
     rpe_delta_steps = 10
@@ -40,13 +41,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from slamcmp import InputError, UsageError
+from slamcmp import InputError, UsageError, validate
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]*$")
 _SUITE_KEYS = {"summary", "root_seed", "seeds", "scenario", "sweep", "estimator", "metrics", "name"}
 _SCENARIO_KEYS = {"name", "source", "overrides"}
 _SWEEP_KEYS = {"name", "source", "param", "values", "overrides"}
-_ESTIMATOR_KEYS = {"name", "kind", "options"}
+_ESTIMATOR_KEYS = {"name", "kind", "options", "module"}
 
 
 @dataclass(frozen=True)
@@ -64,11 +65,19 @@ class ScenarioEntry:
 
 @dataclass(frozen=True)
 class EstimatorEntry:
-    """name: label; kind: registry name; options: its config fields."""
+    """name: label; kind: registry name; options: its config fields; module: the module that
+    registers ``kind`` when it is not a packaged estimator (imported in every worker)."""
 
     name: str
     kind: str
     options: dict[str, Any] = field(default_factory=dict)
+    module: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        if d["module"] is None:  # packaged estimators: the manifest records no module
+            del d["module"]
+        return d
 
 
 @dataclass(frozen=True)
@@ -90,7 +99,7 @@ class Suite:
             "root_seed": self.root_seed,
             "seeds": self.seeds,
             "scenarios": [dataclasses.asdict(s) for s in self.scenarios],
-            "estimators": [dataclasses.asdict(e) for e in self.estimators],
+            "estimators": [e.to_dict() for e in self.estimators],
             "metrics": dict(self.metrics),
         }
 
@@ -118,11 +127,7 @@ def _read_toml(text: str, where: str) -> dict[str, Any]:
 
 
 def _check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise InputError(
-            f"{where}: unknown key {unknown[0]!r} (allowed: {', '.join(sorted(allowed))})"
-        )
+    validate.check_keys(table, sorted(allowed), where)
 
 
 def _int(value: Any, where: str, minimum: int) -> int:
@@ -156,8 +161,9 @@ def load_suite(name_or_path: str | Path) -> Suite:
 
 
 def parse_suite(text: str, *, name: str, where: str, base: Path | None) -> Suite:
-    from slamcmp.estimators import registry
-
+    """Parse a suite's TOML text. Checks the structure only: the estimators' kinds and options
+    are checked by :func:`check_estimators` (it imports the estimator modules, gtsam included,
+    which listing suites must not do)."""
     d = _read_toml(text, where)
     _check_keys(d, _SUITE_KEYS, where)
     name = str(d.get("name", name))
@@ -229,12 +235,15 @@ def parse_suite(text: str, *, name: str, where: str, base: Path | None) -> Suite
         if not isinstance(label, str) or not _NAME.match(label) or "__" in label:
             raise InputError(f"{w}: name must be a non-empty string without '__', got {label!r}")
         kind = e.get("kind", label)
-        registry.get(kind)  # unknown kind -> UsageError
+        if not isinstance(kind, str) or not kind:
+            raise InputError(f"{w}: kind must be an estimator name, got {kind!r}")
         options = e.get("options", {})
         if not isinstance(options, dict):
             raise InputError(f"{w}: options must be a table, got {options!r}")
-        registry.make(kind, options)  # unknown option, wrong type or bad value -> UsageError
-        estimators.append(EstimatorEntry(label, kind, dict(options)))
+        module = e.get("module")
+        if module is not None and (not isinstance(module, str) or not module):
+            raise InputError(f"{w}: module must be a Python module name, got {module!r}")
+        estimators.append(EstimatorEntry(label, kind, dict(options), module))
     if not estimators:
         raise InputError(f"{where}: no [[estimator]] entries")
     labels = [e.name for e in estimators]
@@ -256,6 +265,16 @@ def parse_suite(text: str, *, name: str, where: str, base: Path | None) -> Suite
     )
 
 
+def check_estimators(suite: Suite) -> None:
+    """Every estimator of the suite exists and its options are valid (before any work is done):
+    UsageError for an unknown kind, OptionError (one line, exit 3) for a bad option."""
+    from slamcmp.estimators import registry
+
+    for i, e in enumerate(suite.estimators):
+        registry.make_config(e.kind, e.options, module=e.module,
+                             where=f"{suite.path}: estimator[{i}] {e.name}")
+
+
 def _tables(d: dict[str, Any], key: str, where: str) -> list[dict[str, Any]]:
     """The array of tables ``[[key]]``, checked."""
     items = d.get(key, [])
@@ -269,16 +288,7 @@ def _check_metric_options(metrics: dict[str, Any], where: str) -> None:
     any work, so a typo never leaves a half-started run directory)."""
     from slamcmp.metrics.evaluate import MetricOptions
 
-    known = {f.name for f in dataclasses.fields(MetricOptions)}
-    unknown = sorted(set(metrics) - known)
-    if unknown:
-        raise InputError(
-            f"{where}: [metrics] unknown key {unknown[0]!r} (allowed: {', '.join(sorted(known))})"
-        )
-    try:
-        MetricOptions(**metrics)
-    except (TypeError, ValueError, UsageError) as exc:
-        raise InputError(f"{where}: [metrics] {exc}") from None
+    validate.build(MetricOptions, metrics, f"{where}: [metrics]")
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:

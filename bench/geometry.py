@@ -199,3 +199,15 @@ def world_to_body_cov(pose: ArrayLike, cov_world: ArrayLike) -> Array:
     A = perturbation_jacobian(pose)
     C = np.asarray(cov_world, dtype=np.float64)
     return A.T @ C @ A
+
+
+def path_length(poses: ArrayLike) -> Array:
+    """Distance travelled up to each pose along the chords, (N,) [m], from poses (N, >= 2).
+
+    s_0 = 0,  s_k = s_{k-1} + ||p_k - p_{k-1}||  (an empty array for no poses)
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    if p.shape[0] == 0:
+        return np.zeros(0)
+    step = np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))
+    return np.concatenate([[0.0], np.cumsum(step)])

@@ -20,10 +20,12 @@ rename, fsync of the folder. A trial whose file is missing did not finish; ``--r
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import os
 import tempfile
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,14 +34,23 @@ import numpy as np
 import pandas as pd
 
 from slamcmp import InputError
-from slamcmp.estimators.base import Estimate, EstimatorRun, Revision
+from slamcmp.estimators.base import EstimatorRun
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: records serialised field by field
 METRIC_COLUMNS = ["scenario", "estimator", "seed", "metric", "value", "unit", "phase"]
 
 
 def trial_id(scenario: str, estimator: str, seed: int) -> str:
+    """``<scenario>__<estimator>__s<seed:03d>`` (names never contain "__")."""
     return f"{scenario}__{estimator}__s{seed:03d}"
+
+
+def parse_trial_id(tid: str) -> tuple[str, str, int]:
+    """(scenario, estimator, seed) of a trial id; InputError for a malformed one."""
+    parts = tid.split("__")
+    if len(parts) != 3 or not parts[2].startswith("s") or not parts[2][1:].isdigit():
+        raise InputError(f"malformed trial id {tid!r} (expected <scenario>__<estimator>__sNNN)")
+    return parts[0], parts[1], int(parts[2][1:])
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -81,10 +92,17 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def write_json(path: Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=to_jsonable) + "\n")
 
 
-def _json_default(o: Any) -> Any:
+def as_json_data(obj: Any) -> Any:
+    """``obj`` as it reads back from a JSON file written by :func:`write_json` (numpy scalars
+    and arrays become numbers and lists, paths text)."""
+    return json.loads(json.dumps(obj, default=to_jsonable))
+
+
+def to_jsonable(o: Any) -> Any:
+    """json.dumps ``default``: numpy numbers and arrays, paths."""
     if isinstance(o, np.integer):
         return int(o)
     if isinstance(o, np.floating):
@@ -155,33 +173,62 @@ class TrialRecord:
         return self.meta["status"] == "ok"
 
 
-def _opt(a: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
-    return np.full(shape, np.nan) if a is None else np.asarray(a, dtype=np.float64)
+def _encode(obj: Any, prefix: str, arrays: dict[str, np.ndarray], scalars: dict[str, Any]) -> None:
+    """Flatten a record dataclass into npz arrays (``prefix.field``) and JSON scalars, field by
+    field: arrays go to ``arrays``; nested records recurse; tuples of records become one
+    (n, fields) float array; everything else (numbers, text, dicts, None) goes to ``scalars``."""
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        key = f"{prefix}.{f.name}"
+        row_type = _row_type(hints[f.name])
+        if isinstance(v, np.ndarray):
+            arrays[key] = v
+        elif dataclasses.is_dataclass(v):
+            _encode(v, key, arrays, scalars)
+        elif row_type is not None:
+            cols = [g.name for g in dataclasses.fields(row_type)]
+            arrays[key] = np.array([[getattr(r, c) for c in cols] for r in v],
+                                   dtype=np.float64).reshape(-1, len(cols))
+        else:
+            scalars[key] = v
 
 
-#: The optional arrays of a trial file: key -> key of its flag "is present" (when absent the
-#: array is stored NaN-filled in the right shape, and loaded as None).
-_OPTIONAL = {
-    "final_poses": "final_has_poses",
-    "final_pose_covs": "final_has_pose_covs",
-    "landmark_covs": "has_landmark_covs",
-    "truth_poses": "truth_has_poses",
-    "truth_landmarks": "truth_has_landmarks",
-}
+def _decode(cls: type, prefix: str, arrays: dict[str, np.ndarray], scalars: dict[str, Any]) -> Any:
+    """Inverse of :func:`_encode`."""
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}.{f.name}"
+        hint = hints[f.name]
+        row_type = _row_type(hint)
+        if key in arrays and row_type is not None:
+            kinds = typing.get_type_hints(row_type)
+            cols = [g.name for g in dataclasses.fields(row_type)]
+            kwargs[f.name] = tuple(
+                row_type(**{c: kinds[c](x) for c, x in zip(cols, r, strict=True)})
+                for r in arrays[key]
+            )
+        elif key in arrays:
+            kwargs[f.name] = arrays[key]
+        elif key in scalars:
+            kwargs[f.name] = scalars[key]
+        elif isinstance(hint, type) and dataclasses.is_dataclass(hint):
+            kwargs[f.name] = _decode(hint, key, arrays, scalars)
+        elif f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
+            continue  # a field added after the file was written: its default
+        else:
+            raise KeyError(key)
+    return cls(**kwargs)
 
 
-def _put_optional(
-    arrays: dict[str, np.ndarray], values: dict[str, tuple[np.ndarray | None, tuple[int, ...]]]
-) -> None:
-    """Store each optional array of ``values`` (key -> (array or None, shape)) and its flag."""
-    for key, (a, shape) in values.items():
-        arrays[key] = _opt(a, shape)
-        arrays[_OPTIONAL[key]] = np.array(a is not None)
-
-
-def _get_optional(a: dict[str, np.ndarray], key: str) -> np.ndarray | None:
-    """An optional array as loaded: None when its flag says it was absent."""
-    return a[key] if bool(a[_OPTIONAL[key]]) else None
+def _row_type(hint: Any) -> type | None:
+    """X for a ``tuple[X, ...]`` annotation whose X is a record dataclass, else None."""
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        if args and isinstance(args[0], type) and dataclasses.is_dataclass(args[0]):
+            return args[0]
+    return None
 
 
 def save_trial(
@@ -192,38 +239,23 @@ def save_trial(
     rows: list[dict[str, Any]],
     steps: pd.DataFrame | None,
 ) -> Path:
-    """Write the per-step table, then the trial file (its presence marks the trial done)."""
+    """Write the per-step table, then the trial file (its presence marks the trial done).
+
+    The run and the truth are serialised field by field from their dataclasses (see
+    :func:`_encode`): a field added to :class:`~slamcmp.estimators.base.EstimatorRun`,
+    :class:`~slamcmp.estimators.base.Estimate` or :class:`Truth` is stored and loaded with no
+    edit here.
+    """
     tid = meta["id"]
     if steps is not None:
         write_csv(Path(run_dir) / "steps" / f"{tid}.csv", steps)
+    arrays: dict[str, np.ndarray] = {}
+    record: dict[str, Any] = {}
+    _encode(run, "run", arrays, record)
+    _encode(truth, "truth", arrays, record)
     f = run.final
-    n1 = run.online_poses.shape[0]
-    arrays: dict[str, np.ndarray] = {
-        "online_poses": run.online_poses,
-        "online_covs": run.online_covs,
-        "landmark_ids": np.asarray(f.landmark_ids, dtype=np.int64),
-        "landmarks": np.asarray(f.landmarks, dtype=np.float64).reshape(-1, 2),
-        "nis_step": run.nis_step,
-        "nis": run.nis,
-        "nis_dof": run.nis_dof,
-        "associations": run.associations,
-        "n_landmarks": run.n_landmarks,
-        "step_time_s": run.step_time_s,
-        "revisions": np.array([[r.step, r.max_m, r.mean_m] for r in run.revisions]).reshape(-1, 3),
-        "truth_landmark_ids": np.asarray(truth.landmark_ids, dtype=np.int64),
-        "truth_closure_steps": np.asarray(truth.closure_steps, dtype=np.int64),
-        "truth_odometry": np.asarray(truth.odometry, dtype=np.float64),
-        "truth_prior_mean": np.asarray(truth.prior_mean, dtype=np.float64),
-    }
-    _put_optional(arrays, {
-        "final_poses": (f.poses, (n1, 3)),
-        "final_pose_covs": (f.pose_covs, (n1, 3, 3)),
-        "landmark_covs": (f.landmark_covs, (len(f.landmark_ids), 2, 2)),
-        "truth_poses": (truth.poses, (n1, 3)),
-        "truth_landmarks": (truth.landmarks, (len(truth.landmark_ids), 2)),
-    })
     full_meta = dict(meta)
-    full_meta.update(
+    full_meta.update(  # the run's scalars again, flat, for readers of meta (reports, checks)
         schema=SCHEMA_VERSION,
         status=run.status,
         message=run.message,
@@ -237,8 +269,9 @@ def save_trial(
         counters=f.counters,
         dt=truth.dt,
         rows=rows,
+        record=record,
     )
-    arrays["meta_json"] = np.array(json.dumps(full_meta, sort_keys=True, default=_json_default))
+    arrays["meta_json"] = np.array(json.dumps(full_meta, sort_keys=True, default=to_jsonable))
     buf = io.BytesIO()
     np.savez(buf, **arrays)  # type: ignore[arg-type]
     path = Path(run_dir) / "trials" / f"{tid}.npz"
@@ -260,46 +293,16 @@ def load_trial(path: Path) -> TrialRecord:
     except (KeyError, json.JSONDecodeError) as exc:
         raise InputError(f"{path}: trial file has no valid metadata ({exc})") from None
     if meta.get("schema") != SCHEMA_VERSION:
-        raise InputError(f"{path}: unknown trial schema {meta.get('schema')!r}")
-    final = Estimate(
-        poses=_get_optional(a, "final_poses"),
-        pose_covs=_get_optional(a, "final_pose_covs"),
-        landmark_ids=a["landmark_ids"],
-        landmarks=a["landmarks"],
-        landmark_covs=_get_optional(a, "landmark_covs"),
-        status=meta["final_status"],
-        message=meta["final_message"],
-        counters=meta["counters"],
-    )
-    run = EstimatorRun(
-        estimator=meta["estimator"],
-        options=meta["options"],
-        status=meta["status"],
-        message=meta["message"],
-        failed_step=meta["failed_step"],
-        has_online=meta["has_online"],
-        online_poses=a["online_poses"],
-        online_covs=a["online_covs"],
-        final=final,
-        nis_step=a["nis_step"],
-        nis=a["nis"],
-        nis_dof=a["nis_dof"],
-        associations=a["associations"],
-        n_landmarks=a["n_landmarks"],
-        n_gated=meta["n_gated"],
-        step_time_s=a["step_time_s"],
-        finish_time_s=meta["finish_time_s"],
-        revisions=tuple(Revision(int(r[0]), float(r[1]), float(r[2])) for r in a["revisions"]),
-    )
-    truth = Truth(
-        poses=_get_optional(a, "truth_poses"),
-        landmark_ids=a["truth_landmark_ids"],
-        landmarks=_get_optional(a, "truth_landmarks"),
-        closure_steps=a["truth_closure_steps"],
-        odometry=a["truth_odometry"],
-        prior_mean=a["truth_prior_mean"],
-        dt=float(meta["dt"]),
-    )
+        raise InputError(
+            f"{path}: trial schema {meta.get('schema')!r}, this slamcmp reads {SCHEMA_VERSION} "
+            "(re-run the suite with --force)"
+        )
+    try:
+        record = meta["record"]
+        run = _decode(EstimatorRun, "run", a, record)
+        truth = _decode(Truth, "truth", a, record)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: incomplete trial file (missing {exc})") from None
     return TrialRecord(id=meta["id"], meta=meta, run=run, truth=truth, rows=list(meta["rows"]))
 
 

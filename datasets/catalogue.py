@@ -1,9 +1,17 @@
-"""The catalogue of named scenarios: one TOML recipe each in ``datasets/scenarios/``.
+"""Every scenario source a suite can name: catalogue scenarios, recipe files, recorded data.
 
-``generate(source, seed, trial)`` simulates a catalogue name or a recipe file with the
-generator ``Generator(PCG64(SeedSequence(seed)))`` (trial None) or
+Catalogue scenarios are one TOML recipe each in ``datasets/scenarios/``. ``generate(source,
+seed, trial)`` simulates a catalogue name or a recipe file with the generator
+``Generator(PCG64(SeedSequence(seed)))`` (trial None) or
 ``Generator(PCG64(SeedSequence(seed, spawn_key=(trial,))))``, so any trial of a sweep can be
 re-run alone.
+
+Recorded data sources are named ``data:<name>`` (:func:`data_sources`). They carry no
+randomness: every seed and trial gives the same data, so suites use them with seeds = 1.
+
+The runner asks this module only: :func:`describe_source` (check a source before any work and
+say what the manifest records), :func:`source_missing` (recorded data absent here) and
+:func:`load_source` (the Scenario of one trial).
 """
 
 from __future__ import annotations
@@ -14,12 +22,20 @@ from typing import Any
 
 import numpy as np
 
-from slamcmp import UsageError
-from slamcmp.datasets.recipe import Recipe, apply_overrides, load_recipe
+from slamcmp import SlamcmpError, UsageError
+from slamcmp.datasets.recipe import Recipe, apply_overrides, load_recipe, recipe_to_dict
 from slamcmp.datasets.simulate import simulate
 from slamcmp.datasets.types import Scenario
 
 DEFAULT = "loop"
+
+#: The prefix of a recorded data source.
+DATA_PREFIX = "data:"
+
+_DATA_SOURCES = {
+    "data:mrclam": "UTIAS MRCLAM dataset 6, robot 1 (path from SLAMCMP_MRCLAM)",
+    "data:victoria": "Victoria Park (ships inside the gtsam wheel)",
+}
 
 
 def _folder() -> Any:
@@ -80,3 +96,78 @@ def generate(
         raise UsageError(f"seed must be a non-negative integer, got {seed!r}")
     r = apply_overrides(resolve(source), overrides or {})
     return simulate(r, rng_for(int(seed), trial), seed=int(seed))
+
+
+# --------------------------------------------------------------------------------------------
+# every source: what the runner calls
+
+
+def data_sources() -> dict[str, str]:
+    """The recorded data sources: name (``data:...``) -> one-line description."""
+    return dict(_DATA_SOURCES)
+
+
+def _check_data_source(source: str) -> None:
+    if source not in _DATA_SOURCES:
+        raise UsageError(f"unknown data source {source!r}; known: {', '.join(_DATA_SOURCES)}")
+
+
+def source_missing(source: str) -> str | None:
+    """Why recorded data source ``source`` cannot be read here (None when it can, and for
+    every source that is not recorded data)."""
+    if source == "data:mrclam":
+        from slamcmp.datasets.formats import mrclam
+
+        path = mrclam.mrclam_path()
+        if path is None or not path.is_dir():
+            where = f"{mrclam.ENV_VAR} is not set" if path is None else f"{path} is not a folder"
+            return (
+                f"MRCLAM data not found ({where}): set {mrclam.ENV_VAR} to the folder of "
+                f"dataset 6 ({mrclam.OFFICIAL_PAGE})"
+            )
+    if source == "data:victoria":
+        from slamcmp.datasets.formats import victoria
+
+        try:
+            victoria.victoria_park_path()
+        except SlamcmpError as exc:
+            return str(exc)
+    return None
+
+
+def describe_source(
+    source: str, overrides: dict[str, Any] | None, *, scenario: str | None = None
+) -> Any:
+    """Check ``source`` with ``overrides`` before any work; return what a run's manifest
+    records of it: the resolved recipe (:func:`~slamcmp.datasets.recipe.recipe_to_dict`) of a
+    simulated source, the source string of recorded data.
+
+    UsageError for an unknown data source (listing the known ones), for overrides given to
+    recorded data (naming ``scenario``, the suite's label, when given), and as
+    :func:`resolve` / :func:`~slamcmp.datasets.recipe.apply_overrides` raise them.
+    """
+    if source.startswith(DATA_PREFIX):
+        _check_data_source(source)
+        if overrides:
+            who = f"scenario {scenario!r}" if scenario is not None else f"data source {source!r}"
+            raise UsageError(f"{who}: recorded data takes no overrides")
+        return source
+    return recipe_to_dict(apply_overrides(resolve(source), overrides or {}))
+
+
+def load_source(
+    source: str, root_seed: int, trial: int | None, overrides: dict[str, Any] | None
+) -> Scenario:
+    """The Scenario of ``source``: recorded data as read from disk (the seeds play no part),
+    else :func:`generate` with ``root_seed``, ``trial`` and ``overrides``."""
+    if source == "data:mrclam":
+        from slamcmp.datasets.formats import mrclam
+
+        return mrclam.load_mrclam(mrclam.mrclam_path())
+    if source == "data:victoria":
+        from slamcmp.datasets.formats import victoria
+
+        return victoria.load_victoria()
+    if source.startswith(DATA_PREFIX):
+        _check_data_source(source)
+    return generate(source, root_seed, trial=trial, overrides=overrides or None)

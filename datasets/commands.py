@@ -12,9 +12,8 @@ import numpy as np
 
 from slamcmp.datasets import catalogue
 from slamcmp.datasets.io import load_scenario, save_scenario
-from slamcmp.datasets.simulate import path_length
 from slamcmp.datasets.types import SPURIOUS_ID, Scenario
-from slamcmp.geometry import compose_many
+from slamcmp.geometry import compose_many, path_length
 
 
 def cmd_generate(args: argparse.Namespace) -> int:

@@ -30,14 +30,20 @@ import numpy as np
 import pandas as pd
 
 from slamcmp import InputError, UsageError
+from slamcmp.datasets.header import (
+    field_error,
+    number,
+    odometry_noise_from_dict,
+    prior_from_values,
+    scenario_header,
+    sensor_from_dict,
+)
 from slamcmp.datasets.types import (
     ClosureEvent,
     FloatArray,
     LandmarkEvent,
     Observations,
-    OdometryNoise,
     Scenario,
-    SensorSpec,
 )
 
 SCHEMA_VERSION = 1
@@ -52,8 +58,6 @@ OBSERVATION_COLUMNS = ["step", "landmark_id", "range", "bearing"]
 GROUND_TRUTH_COLUMNS = ["step", "x", "y", "theta"]
 LANDMARK_COLUMNS = ["landmark_id", "x", "y"]
 _Q_INDEX = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
-_SENSOR_FIELDS = ["sigma_range", "sigma_bearing", "max_range", "min_range", "fov",
-                  "detection_prob", "spurious_rate"]
 
 
 # ----------------------------------------------------------------------------------------
@@ -66,31 +70,11 @@ def _csv(columns: list[str], data: dict[str, np.ndarray]) -> str:
 
 
 def header_dict(s: Scenario) -> dict[str, Any]:
-    """The scenario.json content of ``s`` (plain JSON types)."""
-    return {
-        "schema_version": SCHEMA_VERSION,
-        "name": s.name,
-        "seed": None if s.seed is None else int(s.seed),
-        "dt": float(s.dt),
-        "source": s.source,
-        "n_steps": s.n_steps,
-        "prior": {"mean": [float(v) for v in s.prior_mean],
-                  "cov": [[float(v) for v in row] for row in s.prior_cov]},
-        "sensor": {f: float(getattr(s.sensor, f)) for f in _SENSOR_FIELDS},
-        "odometry_noise": None if s.odometry_noise is None else
-        {k: float(v) for k, v in vars(s.odometry_noise).items()},
-        "closures": [
-            {"step": int(c.step), "landmark_ids": [int(i) for i in c.landmark_ids],
-             "gap_steps": int(c.gap_steps), "gap_path_m": float(c.gap_path_m)}
-            for c in s.closures
-        ],
-        "landmark_events": [
-            {"step": int(e.step), "landmark_id": int(e.landmark_id),
-             "to": None if e.to is None else [float(e.to[0]), float(e.to[1])]}
-            for e in s.landmark_events
-        ],
-        "recipe": s.recipe,
-    }
+    """The scenario.json content of ``s`` (plain JSON types): :func:`scenario_header` with the
+    schema version and the prior as one object."""
+    h = scenario_header(s)
+    mean, cov = h.pop("prior_mean"), h.pop("prior_cov")
+    return {"schema_version": SCHEMA_VERSION, **h, "prior": {"mean": mean, "cov": cov}}
 
 
 def save_scenario(scenario: Scenario, out_dir: str | Path, *, force: bool = False) -> Path:
@@ -215,40 +199,6 @@ class _Table:
         return out
 
 
-def _field(path: Path, key: str, value: Any, why: str) -> InputError:
-    return InputError(f"{path}: field {key} = {value!r}: {why}")
-
-
-def _num(path: Path, d: dict, key: str, where: str) -> float:
-    if key not in d:
-        raise InputError(f"{path}: missing field {where}{key}")
-    v = d[key]
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
-        raise _field(path, where + key, v, "must be a finite number")
-    return float(v)
-
-
-def _matrix(path: Path, key: str, v: Any, n: int) -> FloatArray:
-    try:
-        M = np.array(v, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise _field(path, key, v, f"must be a {n}x{n} array of numbers") from None
-    if M.shape != (n, n):
-        raise _field(path, key, v, f"must be {n}x{n}")
-    if not np.all(np.isfinite(M)):
-        raise _field(path, key, v, "must be finite")
-    return M
-
-
-def _check_cov(path: Path, key: str, C: FloatArray) -> None:
-    if not np.allclose(C, C.T, rtol=1e-9, atol=0.0):
-        raise _field(path, key, C.tolist(), "must be symmetric")
-    if np.any(np.diag(C) <= 0):
-        raise _field(path, key, C.tolist(), "diagonal must be positive")
-    if np.linalg.eigvalsh(C).min() <= 0:
-        raise _field(path, key, C.tolist(), "must be positive definite")
-
-
 def _header(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise InputError(f"{path}: file not found")
@@ -262,34 +212,9 @@ def _header(path: Path) -> dict[str, Any]:
         raise InputError(f"{path}: expected a JSON object")
     v = h.get("schema_version")
     if v != SCHEMA_VERSION:
-        raise _field(path, "schema_version", v,
-                     f"unknown schema version (this slamcmp reads {SCHEMA_VERSION})")
+        raise field_error(path, "schema_version", v,
+                          f"unknown schema version (this slamcmp reads {SCHEMA_VERSION})")
     return h
-
-
-def _sensor(path: Path, h: dict) -> SensorSpec:
-    d = h.get("sensor")
-    if not isinstance(d, dict):
-        raise InputError(f"{path}: missing field sensor")
-    unknown = [k for k in d if k not in _SENSOR_FIELDS]
-    if unknown:
-        raise _field(path, f"sensor.{unknown[0]}", d[unknown[0]], "unknown field")
-    required = ("sigma_range", "sigma_bearing", "max_range")
-    vals = {f: _num(path, d, f, "sensor.") for f in _SENSOR_FIELDS if f in d or f in required}
-    for f in ("sigma_range", "sigma_bearing", "max_range"):
-        if vals[f] <= 0:
-            raise _field(path, f"sensor.{f}", vals[f], "must be positive")
-    s = SensorSpec(**vals)
-    if not 0 <= s.min_range < s.max_range:
-        raise _field(path, "sensor.min_range", s.min_range,
-                     f"must be in [0, max_range {s.max_range})")
-    if not 0 < s.fov <= 2 * math.pi + 1e-12:
-        raise _field(path, "sensor.fov", s.fov, "must be in (0, 2 pi] radians")
-    if not 0 < s.detection_prob <= 1:
-        raise _field(path, "sensor.detection_prob", s.detection_prob, "must be in (0, 1]")
-    if s.spurious_rate < 0:
-        raise _field(path, "sensor.spurious_rate", s.spurious_rate, "must not be negative")
-    return s
 
 
 def load_scenario(folder: str | Path) -> Scenario:
@@ -304,35 +229,19 @@ def load_scenario(folder: str | Path) -> Scenario:
             raise InputError(f"{hp}: missing field {key}")
     name = h["name"]
     if not isinstance(name, str):
-        raise _field(hp, "name", name, "must be a string")
-    dt = _num(hp, h, "dt", "")
+        raise field_error(hp, "name", name, "must be a string")
+    dt = number(hp, h, "dt")
     if dt <= 0:
-        raise _field(hp, "dt", dt, "must be positive")
+        raise field_error(hp, "dt", dt, "must be positive")
     seed = h.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-        raise _field(hp, "seed", seed, "must be an integer or null")
+        raise field_error(hp, "seed", seed, "must be an integer or null")
     prior = h["prior"]
     if not isinstance(prior, dict) or "mean" not in prior or "cov" not in prior:
         raise InputError(f"{hp}: field prior must have mean and cov")
-    try:
-        mean = np.array(prior["mean"], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise _field(hp, "prior.mean", prior["mean"], "must be [x, y, theta]") from None
-    if mean.shape != (3,) or not np.all(np.isfinite(mean)):
-        raise _field(hp, "prior.mean", prior["mean"], "must be 3 finite numbers [x, y, theta]")
-    cov = _matrix(hp, "prior.cov", prior["cov"], 3)
-    _check_cov(hp, "prior.cov", cov)
-    sensor = _sensor(hp, h)
-    noise = None
-    if h.get("odometry_noise") is not None:
-        nd = h["odometry_noise"]
-        if not isinstance(nd, dict):
-            raise _field(hp, "odometry_noise", nd, "must be an object or null")
-        names = list(vars(OdometryNoise()))
-        unknown = [k for k in nd if k not in names]
-        if unknown:
-            raise _field(hp, f"odometry_noise.{unknown[0]}", nd[unknown[0]], "unknown field")
-        noise = OdometryNoise(**{k: _num(hp, nd, k, "odometry_noise.") for k in nd})
+    mean, cov = prior_from_values(hp, prior["mean"], prior["cov"])
+    sensor = sensor_from_dict(hp, h.get("sensor"))
+    noise = odometry_noise_from_dict(hp, h.get("odometry_noise"))
 
     # odometry
     t = _Table(d / ODOMETRY, ODOMETRY_COLUMNS)
@@ -421,7 +330,7 @@ def load_scenario(folder: str | Path) -> Scenario:
     closures, events = _events(hp, h, N)
     recipe = h.get("recipe", {})
     if not isinstance(recipe, dict):
-        raise _field(hp, "recipe", recipe, "must be an object")
+        raise field_error(hp, "recipe", recipe, "must be an object")
     source = h.get("source", "file")
     return Scenario(
         name=name, seed=seed, dt=dt, prior_mean=mean, prior_cov=cov, odometry=u,
@@ -441,9 +350,10 @@ def _events(
             ev = ClosureEvent(int(c["step"]), tuple(int(x) for x in c["landmark_ids"]),
                               int(c["gap_steps"]), float(c["gap_path_m"]))
         except (KeyError, TypeError, ValueError):
-            raise _field(hp, key, c, "needs step, landmark_ids, gap_steps, gap_path_m") from None
+            raise field_error(
+                hp, key, c, "needs step, landmark_ids, gap_steps, gap_path_m") from None
         if not 1 <= ev.step <= N:
-            raise _field(hp, f"{key}.step", ev.step, f"no such step (1..{N})")
+            raise field_error(hp, f"{key}.step", ev.step, f"no such step (1..{N})")
         closures.append(ev)
     events = []
     for i, e in enumerate(h.get("landmark_events", []) or []):
@@ -453,8 +363,9 @@ def _events(
             ev2 = LandmarkEvent(int(e["step"]), int(e["landmark_id"]),
                                 None if to is None else (float(to[0]), float(to[1])))
         except (KeyError, TypeError, ValueError, IndexError, AttributeError):
-            raise _field(hp, key, e, "needs step, landmark_id and to ([x, y] or null)") from None
+            raise field_error(
+                hp, key, e, "needs step, landmark_id and to ([x, y] or null)") from None
         if not 1 <= ev2.step <= N:
-            raise _field(hp, f"{key}.step", ev2.step, f"no such step (1..{N})")
+            raise field_error(hp, f"{key}.step", ev2.step, f"no such step (1..{N})")
         events.append(ev2)
     return tuple(closures), tuple(events)

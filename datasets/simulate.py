@@ -212,12 +212,6 @@ def observe(
     )
 
 
-def path_length(poses: FloatArray) -> FloatArray:
-    """Cumulative distance travelled s_k (N+1,) [m] along the pose sequence (chords)."""
-    d = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
-    return np.concatenate([[0.0], np.cumsum(d)])
-
-
 def closure_events(
     obs: Observations, poses: FloatArray, spec: ClosureSpec
 ) -> tuple[ClosureEvent, ...]:
@@ -234,7 +228,7 @@ def closure_events(
     after another: that is one closure, not one per landmark). Detection is by landmark id: a
     landmark that moved still counts.
     """
-    s = path_length(poses)
+    s = geo.path_length(poses)
     first: dict[int, int] = {}
     last: dict[int, int] = {}
     out: list[ClosureEvent] = []

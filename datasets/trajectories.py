@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slamcmp.datasets.types import FloatArray
-from slamcmp.geometry import compose
+from slamcmp.geometry import compose, wrap_angle
 
 KINDS = ("circle", "loop", "figure8", "corridor", "waypoints", "manhattan")
 
@@ -133,7 +133,7 @@ def waypoints(points: Sequence[Sequence[float]], corner_radius: float) -> Track:
     seglen = np.hypot(seg[:, 0], seg[:, 1])
     heading = np.arctan2(seg[:, 1], seg[:, 0])
     # Turn at point i: from the heading of segment i-1 to that of segment i.
-    turn = np.array([_wrap(heading[i] - heading[i - 1]) for i in range(n)])
+    turn = np.array([wrap_angle(heading[i] - heading[i - 1]) for i in range(n)])
     if np.any(np.abs(turn) > math.radians(179.0)):
         i = int(np.argmax(np.abs(turn)))
         raise TrackError(
@@ -186,10 +186,6 @@ def manhattan(route: Sequence[Sequence[int]], block: float, corner_radius: float
         i = int(np.argmax((steps[:, 0] != 0) & (steps[:, 1] != 0)))
         raise TrackError(f"route leg {i} from {R[i].tolist()} is not along a street (diagonal)")
     return waypoints(R * block, corner_radius)
-
-
-def _wrap(a: float) -> float:
-    return math.pi - math.fmod(math.fmod(math.pi - a, 2 * math.pi) + 2 * math.pi, 2 * math.pi)
 
 
 def path_points(path: Track, spacing: float) -> FloatArray:

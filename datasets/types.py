@@ -117,11 +117,36 @@ class Observations:
 
 
 @dataclass(frozen=True)
+class KnownMap:
+    """A landmark map given to the robot before it starts (a localization problem).
+
+    ids (M,) int: landmark ids as the observations use them; positions (M, 2) world frame [m].
+    """
+
+    ids: IntArray
+    positions: FloatArray
+
+    def __post_init__(self) -> None:
+        ids = np.asarray(self.ids)
+        pos = np.asarray(self.positions)
+        if ids.ndim != 1 or pos.shape != (ids.shape[0], 2):
+            raise ValueError(f"known map: ids {ids.shape} and positions {pos.shape} must be "
+                             "(M,) and (M, 2)")
+        if len(set(ids.tolist())) != ids.shape[0]:
+            raise ValueError("known map: duplicate landmark id")
+
+    def copy(self) -> KnownMap:
+        return KnownMap(np.asarray(self.ids, dtype=np.int64).copy(),
+                        np.asarray(self.positions, dtype=np.float64).copy())
+
+
+@dataclass(frozen=True)
 class ScenarioInfo:
     """What an estimator may know before it starts: no ground truth.
 
     prior_mean (3,) and prior_cov (3x3, world frame) of pose 0; the sensor's noise and limits
-    (``sensor.R`` is the measurement covariance); dt [s] per step; n_steps N.
+    (``sensor.R`` is the measurement covariance); dt [s] per step; n_steps N; known_map: the
+    landmark map the robot is given when the scenario is a localization problem (None for SLAM).
     """
 
     name: str
@@ -130,6 +155,7 @@ class ScenarioInfo:
     prior_mean: FloatArray
     prior_cov: FloatArray
     sensor: SensorSpec
+    known_map: KnownMap | None = None
 
 
 @dataclass(frozen=True)
@@ -158,7 +184,7 @@ class Scenario:
     initial positions; ``landmark_events`` says what moves or vanishes); odometry (N, 3) with
     odometry_cov (N, 3, 3); observations; closures from ground truth. ``recipe`` is the resolved
     parameter table the data was generated from (empty for imported data); ``source`` says where
-    it came from.
+    it came from. known_map: the map given to the robot (localization), None for SLAM.
     """
 
     name: str
@@ -178,6 +204,7 @@ class Scenario:
     landmark_events: tuple[LandmarkEvent, ...] = ()
     recipe: dict[str, Any] = field(default_factory=dict)
     source: str = "simulated"
+    known_map: KnownMap | None = None
 
     @property
     def n_steps(self) -> int:
@@ -196,6 +223,7 @@ class Scenario:
             prior_mean=self.prior_mean.copy(),
             prior_cov=self.prior_cov.copy(),
             sensor=self.sensor,
+            known_map=None if self.known_map is None else self.known_map.copy(),
         )
 
     def steps(self):  # -> Iterator[Step]

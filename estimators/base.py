@@ -2,7 +2,9 @@
 
 An estimator is fed exactly what a robot would have:
 
-    est.reset(info)                 # prior, noise models, sensor limits: no ground truth
+    est.reset(info, rng)            # prior, noise models, sensor limits, a known map when the
+                                    # scenario gives one; a random generator of its own
+                                    # (no ground truth)
     for step in scenario.steps():   # k = 1..N
         se = est.step(step)         # -> StepEstimate (online estimate of pose k, diagnostics)
     final = est.finish()            # -> Estimate (every pose, the map, status, counters)
@@ -12,20 +14,26 @@ track (one row per pose), the final :class:`Estimate`, per-step diagnostics and 
 are data: an :class:`~slamcmp.EstimatorError` raised by the estimator becomes a run with
 ``status == "failed"`` and a message naming the step, never an exception.
 
-Oracle estimators (``ekf-ideal``) declare ``requires_oracle = True``; only they are handed a
-:class:`TruthOracle`, through :meth:`attach_oracle`, before ``reset``. No other estimator can
-reach the ground truth.
+Oracle estimators (``ekf-ideal``) are registered with ``oracle=True`` (which sets the class
+attribute ``requires_oracle``); only they are handed a :class:`TruthOracle`, through
+:meth:`attach_oracle`, before ``reset``. No other estimator can reach the ground truth.
+
+Randomness: the generator passed to ``reset`` comes from :func:`estimator_rng` (root seed, trial
+index, estimator label), so a stochastic estimator (a particle filter) gives the same numbers run
+serially, in a process pool, on Dask, or resumed after a kill.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
+import zlib
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from slamcmp import EstimatorError
+from slamcmp import EstimatorError, UsageError
 from slamcmp.datasets.types import FloatArray, IntArray, Scenario, ScenarioInfo, Step
 
 EMPTY_F = np.zeros(0)
@@ -64,6 +72,10 @@ class Estimate:
     (M, 2) and landmark_covs (M, 2, 2): the map (labels are dataset ids under known association,
     the estimator's own labels otherwise). status "ok" or "failed" with a message. counters:
     whatever the estimator counted (updates, gate rejections, relinearisations, ...).
+    associations (K,) or None: the FINAL association of every observation fed, in the order fed
+    (the scenario's observation rows), -1 for rejected / ignored; an estimator that revises its
+    decisions at the end (a robust smoother dropping outliers) reports them here. None: the
+    per-step associations stand as final.
     """
 
     poses: FloatArray | None
@@ -74,6 +86,7 @@ class Estimate:
     status: str = "ok"
     message: str = ""
     counters: dict[str, float] = field(default_factory=dict)
+    associations: IntArray | None = None
 
     @staticmethod
     def failed(message: str, counters: dict[str, float] | None = None) -> Estimate:
@@ -104,7 +117,7 @@ class TruthOracle:
 class Estimator(Protocol):
     """The protocol; see the module docstring."""
 
-    def reset(self, info: ScenarioInfo) -> None: ...
+    def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None: ...
 
     def step(self, step: Step) -> StepEstimate: ...
 
@@ -162,6 +175,49 @@ class EstimatorRun:
     def ok(self) -> bool:
         return self.status == "ok"
 
+    @property
+    def final_associations(self) -> IntArray:
+        """(K,) the association of every observation after finish(): the estimator's revised
+        ones when it gave them (``final.associations``), else the per-step ones."""
+        if self.final.associations is not None:
+            return np.asarray(self.final.associations, dtype=np.int64)
+        return self.associations
+
+
+#: An estimator's random stream is keyed apart from the data's (SeedSequence(root, (trial,))).
+_ESTIMATOR_STREAM = 0x65737469  # "esti"
+
+
+def estimator_rng(root_seed: int, trial: int, label: str) -> np.random.Generator:
+    """The generator of estimator ``label`` in trial ``trial`` of a sweep with ``root_seed``:
+    SeedSequence(root_seed, spawn_key=(trial, STREAM, crc32(label))). Independent of the data's
+    stream and of the other estimators', identical wherever and whenever the trial runs."""
+    key = (int(trial), _ESTIMATOR_STREAM, zlib.crc32(label.encode("utf-8")))
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(root_seed),
+                                                                      spawn_key=key)))
+
+
+_PROTOCOL = {
+    "reset": "reset(info, rng)",
+    "step": "step(step) -> StepEstimate",
+    "finish": "finish() -> Estimate",
+    "trajectory": "trajectory() -> (k+1, 3) array",
+}
+
+
+def check_protocol(estimator: Any, name: str = "") -> None:
+    """Raise UsageError naming what ``estimator`` lacks of the Estimator protocol."""
+    missing = [sig for meth, sig in _PROTOCOL.items()
+               if not callable(getattr(estimator, meth, None))]
+    if getattr(estimator, "requires_oracle", False) and not callable(
+        getattr(estimator, "attach_oracle", None)
+    ):
+        missing.append("attach_oracle(oracle) (it requires the oracle)")
+    if missing:
+        who = name or type(estimator).__name__
+        raise UsageError(f"estimator {who!r} ({type(estimator).__qualname__}) does not keep the "
+                         f"estimator protocol: missing {', '.join(missing)}")
+
 
 def _revision(k: int, before: FloatArray, after: FloatArray) -> Revision:
     n = min(before.shape[0], after.shape[0] - 1)
@@ -171,6 +227,67 @@ def _revision(k: int, before: FloatArray, after: FloatArray) -> Revision:
     return Revision(k, float(d.max()), float(d.mean()))
 
 
+class _Collector:
+    """What run_estimator gathers step by step; :meth:`run` assembles the EstimatorRun (the one
+    place that constructs it, for finished and for failed runs alike)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        n = scenario.n_steps
+        self.online_poses = np.full((n + 1, 3), np.nan)
+        self.online_covs = np.full((n + 1, 3, 3), np.nan)
+        self.step_time = np.full(n, np.nan)
+        self.n_landmarks = np.zeros(n, dtype=np.int64)
+        self.assoc = np.full(len(scenario.observations), -1, dtype=np.int64)
+        self.nis_step: list[np.ndarray] = []
+        self.nis_val: list[np.ndarray] = []
+        self.nis_dof: list[np.ndarray] = []
+        self.revisions: list[Revision] = []
+        self.n_gated = 0
+        self.has_online = False
+        self.finish_time = float("nan")
+
+    def add(self, k: int, se: StepEstimate, obs_start: int) -> None:
+        if se.pose is not None:
+            self.has_online = True
+            self.online_poses[k] = se.pose
+            if se.pose_cov is not None:
+                self.online_covs[k] = se.pose_cov
+        if se.nis.size:
+            self.nis_step.append(np.full(se.nis.size, k, dtype=np.int64))
+            self.nis_val.append(np.asarray(se.nis, dtype=np.float64))
+            self.nis_dof.append(np.asarray(se.nis_dof, dtype=np.int64))
+        if se.associations.size:
+            self.assoc[obs_start : obs_start + se.associations.size] = se.associations
+        self.n_landmarks[k - 1] = se.n_landmarks
+        self.n_gated += se.n_gated
+
+    def run(self, name: str, options: dict[str, Any] | None, status: str, message: str,
+            failed_step: int | None, final: Estimate) -> EstimatorRun:
+        def cat(parts: list[np.ndarray], dtype: Any) -> np.ndarray:
+            return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)
+
+        return EstimatorRun(
+            estimator=name,
+            options=dict(options or {}),
+            status=status,
+            message=message,
+            failed_step=failed_step,
+            has_online=self.has_online,
+            online_poses=self.online_poses,
+            online_covs=self.online_covs,
+            final=final,
+            nis_step=cat(self.nis_step, np.int64),
+            nis=cat(self.nis_val, np.float64),
+            nis_dof=cat(self.nis_dof, np.int64),
+            associations=self.assoc,
+            n_landmarks=self.n_landmarks,
+            n_gated=self.n_gated,
+            step_time_s=self.step_time,
+            finish_time_s=self.finish_time,
+            revisions=tuple(self.revisions),
+        )
+
+
 def run_estimator(
     estimator: Any,
     scenario: Scenario,
@@ -178,31 +295,25 @@ def run_estimator(
     name: str = "",
     options: dict[str, Any] | None = None,
     revision_steps: tuple[int, ...] | frozenset[int] = (),
+    rng: np.random.Generator | None = None,
 ) -> EstimatorRun:
     """Feed ``scenario`` to ``estimator`` step by step and collect everything it reports.
 
     ``revision_steps``: steps k at which to record how far the past trajectory moved (the
-    runner passes the ground-truth closure steps; the estimator is not told why).
+    runner passes the ground-truth closure steps; the estimator is not told why). ``rng``: the
+    estimator's generator (default: :func:`estimator_rng` (0, 0, name)).
     """
+    check_protocol(estimator, name)
     n = scenario.n_steps
-    online_poses = np.full((n + 1, 3), np.nan)
-    online_covs = np.full((n + 1, 3, 3), np.nan)
-    online_poses[0] = scenario.prior_mean
-    online_covs[0] = scenario.prior_cov
-    step_time = np.full(n, np.nan)
-    n_landmarks = np.zeros(n, dtype=np.int64)
-    assoc = np.full(len(scenario.observations), -1, dtype=np.int64)
-    nis_step: list[np.ndarray] = []
-    nis_val: list[np.ndarray] = []
-    nis_dof: list[np.ndarray] = []
-    revisions: list[Revision] = []
-    n_gated = 0
-    has_online = False
+    acc = _Collector(scenario)
+    acc.online_poses[0] = scenario.prior_mean
+    acc.online_covs[0] = scenario.prior_cov
     status, message, failed_step = "ok", "", None
     final: Estimate | None = None
     revision_set = frozenset(revision_steps)
     obs_start = np.searchsorted(scenario.observations.step, np.arange(1, n + 2))
-    finish_time = float("nan")
+    if rng is None:
+        rng = estimator_rng(0, 0, name)
 
     if getattr(estimator, "requires_oracle", False):
         if scenario.poses_true is None or scenario.landmarks_true is None:
@@ -210,34 +321,25 @@ def run_estimator(
         estimator.attach_oracle(TruthOracle(scenario.poses_true.copy(), _initial(scenario)))
     k = 0
     try:
-        estimator.reset(scenario.info())
+        estimator.reset(scenario.info(), rng)
         for step in scenario.steps():
             k = step.k
             before = estimator.trajectory() if k in revision_set else None
             t0 = time.perf_counter()
             se = estimator.step(step)
-            step_time[k - 1] = time.perf_counter() - t0
+            acc.step_time[k - 1] = time.perf_counter() - t0
             if before is not None:
-                revisions.append(_revision(k, before, estimator.trajectory()))
-            if se.pose is not None:
-                has_online = True
-                online_poses[k] = se.pose
-                if se.pose_cov is not None:
-                    online_covs[k] = se.pose_cov
-            if se.nis.size:
-                nis_step.append(np.full(se.nis.size, k, dtype=np.int64))
-                nis_val.append(np.asarray(se.nis, dtype=np.float64))
-                nis_dof.append(np.asarray(se.nis_dof, dtype=np.int64))
-            if se.associations.size:
-                assoc[obs_start[k - 1] : obs_start[k - 1] + se.associations.size] = se.associations
-            n_landmarks[k - 1] = se.n_landmarks
-            n_gated += se.n_gated
+                acc.revisions.append(_revision(k, before, estimator.trajectory()))
+            acc.add(k, se, int(obs_start[k - 1]))
         k = n + 1
         t0 = time.perf_counter()
         final = estimator.finish()
-        finish_time = time.perf_counter() - t0
+        acc.finish_time = time.perf_counter() - t0
         if final.status != "ok":
             status, message = "failed", final.message
+        elif final.associations is not None and len(final.associations) != len(acc.assoc):
+            raise EstimatorError(f"finish: {len(final.associations)} final associations for "
+                                 f"{len(acc.assoc)} observations")
     except Exception as exc:  # failure is data: recorded with the step, the sweep goes on
         where = f"step {k}" if k <= n else "finish"
         text = str(exc)
@@ -249,30 +351,7 @@ def run_estimator(
         final = Estimate.failed(message)
     if final is None:  # pragma: no cover - defensive
         final = Estimate.failed("estimator returned nothing")
-
-    def cat(parts: list[np.ndarray], dtype: Any) -> np.ndarray:
-        return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)
-
-    return EstimatorRun(
-        estimator=name,
-        options=dict(options or {}),
-        status=status,
-        message=message,
-        failed_step=failed_step,
-        has_online=has_online,
-        online_poses=online_poses,
-        online_covs=online_covs,
-        final=final,
-        nis_step=cat(nis_step, np.int64),
-        nis=cat(nis_val, np.float64),
-        nis_dof=cat(nis_dof, np.int64),
-        associations=assoc,
-        n_landmarks=n_landmarks,
-        n_gated=n_gated,
-        step_time_s=step_time,
-        finish_time_s=finish_time,
-        revisions=tuple(revisions),
-    )
+    return acc.run(name, options, status, message, failed_step, final)
 
 
 def _initial(scenario: Scenario) -> dict[int, FloatArray]:
@@ -284,23 +363,10 @@ def failed_run(
     name: str, options: dict[str, Any] | None, scenario: Scenario, message: str
 ) -> EstimatorRun:
     """A run that failed before producing anything (no online track, no final estimate)."""
-    n = scenario.n_steps
-    return EstimatorRun(
-        estimator=name,
-        options=dict(options or {}),
-        status="failed",
-        message=message,
-        failed_step=None,
-        has_online=False,
-        online_poses=np.full((n + 1, 3), np.nan),
-        online_covs=np.full((n + 1, 3, 3), np.nan),
-        final=Estimate.failed(message),
-        nis_step=EMPTY_I,
-        nis=EMPTY_F,
-        nis_dof=EMPTY_I,
-        associations=np.full(len(scenario.observations), -1, dtype=np.int64),
-        n_landmarks=np.zeros(n, dtype=np.int64),
-        n_gated=0,
-        step_time_s=np.full(n, np.nan),
-        finish_time_s=float("nan"),
-    )
+    return _Collector(scenario).run(name, options, "failed", message, None,
+                                    Estimate.failed(message))
+
+
+def field_names(cls: type) -> tuple[str, ...]:
+    """The dataclass fields of a record, in order (the store serialises them generically)."""
+    return tuple(f.name for f in dataclasses.fields(cls))

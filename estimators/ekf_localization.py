@@ -1,9 +1,9 @@
 """EKF localization with a known landmark map (``ekf-loc``): the lecture's five steps.
 
 State: the robot pose x = [x, y, theta] (world frame, metres / radians) and its 3x3 covariance
-P. The map (landmark positions by id) is given, not estimated: it comes through the oracle
-channel (:meth:`EKFLocalization.attach_oracle`, only ``TruthOracle.landmarks`` is read; the
-true poses are never looked at) or from :meth:`EKFLocalization.set_map`.
+P. The map (landmark positions by id) is given, not estimated: it is the scenario's known map
+(``ScenarioInfo.known_map``, what a robot is handed before it starts; never the truth oracle), or,
+from Python, :meth:`EKFLocalization.set_map`.
 
 1. prediction     x' = x (+) u;  P' = J1 P J1^T + J2 (A Q A^T) J2^T
 2. observation    z_i = [r, b] with R = diag(s_r^2, s_b^2)
@@ -25,7 +25,9 @@ from scipy.stats import chi2
 from slamcmp import EstimatorError, UsageError
 from slamcmp import geometry as geo
 from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, ScenarioInfo, Step
-from slamcmp.estimators.base import Estimate, StepEstimate, TruthOracle
+from slamcmp.estimators.base import Estimate, StepEstimate
+from slamcmp.estimators.registry import register
+from slamcmp.validate import enforce, option
 
 
 @dataclass(frozen=True)
@@ -34,37 +36,28 @@ class EKFLocConfig:
     Mahalanobis distance); gate_prob: chi-square probability of the gate (2 dof);
     update "sequential" or "stacked"."""
 
-    association: str = "known"
-    gate_prob: float = 0.99
-    update: str = "sequential"
+    association: str = option("known", choices=("known", "nn"))
+    gate_prob: float = option(0.99, gt=0.0, lt=1.0)
+    update: str = option("sequential", choices=("sequential", "stacked"))
 
-    def validate(self) -> None:
-        if self.association not in ("known", "nn"):
-            raise UsageError(f"ekf-loc option association must be 'known' or 'nn', "
-                             f"got {self.association!r}")
-        if self.update not in ("sequential", "stacked"):
-            raise UsageError(f"ekf-loc option update must be 'sequential' or 'stacked', "
-                             f"got {self.update!r}")
-        if not 0.0 < self.gate_prob < 1.0:
-            raise UsageError(f"ekf-loc option gate_prob must be in (0, 1), got {self.gate_prob!r}")
+    def __post_init__(self) -> None:
+        enforce(self)
 
 
+@register(
+    "ekf-loc",
+    summary="EKF localization with the landmark map given (the lecture's five steps)",
+    family="localization",
+    config=EKFLocConfig,
+)
 class EKFLocalization:
     """EKF localization against a known map; the Estimator protocol (see module docstring)."""
 
-    requires_oracle = True  # for the map only
-
     def __init__(self, config: EKFLocConfig | None = None) -> None:
         self.config = config if config is not None else EKFLocConfig()
-        self.config.validate()
         self._map_ids = np.zeros(0, dtype=np.int64)
         self._map = np.zeros((0, 2))
-
-    def attach_oracle(self, oracle: TruthOracle) -> None:
-        """Take the landmark map from the oracle (the true poses are not used)."""
-        ids = sorted(oracle.landmarks)
-        self.set_map(np.array(ids, dtype=np.int64),
-                     np.array([oracle.landmarks[i] for i in ids], dtype=np.float64).reshape(-1, 2))
+        self._map_set_by_hand = False
 
     def set_map(self, ids: np.ndarray, positions: np.ndarray) -> None:
         """The known map: ids (M,) and positions (M, 2) [m]."""
@@ -74,12 +67,19 @@ class EKFLocalization:
             raise UsageError(f"ekf-loc map: {ids.shape[0]} ids for {pos.shape[0]} positions")
         self._map_ids, self._map = ids.copy(), pos.copy()
         self._index = {int(i): j for j, i in enumerate(ids)}
+        self._map_set_by_hand = True
 
     # ---------------------------------------------------------------- protocol
 
-    def reset(self, info: ScenarioInfo) -> None:
+    def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
+        """Start from the prior with the scenario's known map (or the one given by set_map);
+        deterministic (``rng`` is not used)."""
+        if info.known_map is not None and not self._map_set_by_hand:
+            self.set_map(info.known_map.ids, info.known_map.positions)
+            self._map_set_by_hand = False
         if self._map_ids.size == 0:
-            raise EstimatorError("ekf-loc: no landmark map (attach_oracle or set_map first)")
+            raise EstimatorError(f"ekf-loc: scenario {info.name!r} gives no landmark map "
+                                 "(a localization scenario has a known map)")
         self._x = np.asarray(info.prior_mean, dtype=np.float64).copy()
         self._P = np.asarray(info.prior_cov, dtype=np.float64).copy()
         self._R = np.asarray(info.sensor.R, dtype=np.float64)

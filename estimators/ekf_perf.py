@@ -5,8 +5,8 @@ For each number of landmarks n in the state (state dimension 3 + 2n) it times, i
 * the structured steps of :class:`~slamcmp.estimators.ekf_slam.EKFSLAM`: prediction (O(n)),
   one single-observation update with the Joseph form (O(n^2)), one augmentation (O(n));
 * the same steps done naively with dense matrices (full F, H, augmentation Jacobian; dense
-  Joseph form (I - KH) P (I - KH)^T + K R K^T): O(n^3) each — the dense reference functions
-  below are also the independent references of the unit tests;
+  Joseph form (I - KH) P (I - KH)^T + K R K^T): O(n^3) each (the unit tests' independent
+  dense references are in tests/oracles/, not in the package);
 * the floor: one in-place rank-2 update P -= K S K^T of the same matrix (BLAS dgemm on a
   contiguous matrix, one pass over it), the least any covariance update must cost;
   (the structured update touches only the lower triangle, so it can beat the floor);
@@ -34,11 +34,15 @@ DEFAULT_SIZES = (50, 100, 200, 500, 1000, 2000)
 NAIVE_MAX_DEFAULT = 2000
 
 
-# ------------------------------------------------------------------ dense references
+# ------------------------------------------------------------------ naive dense steps
 
 
-def dense_predict(x: FloatArray, P: FloatArray, u: FloatArray, Q: FloatArray):
-    """x' = f(x, u); P' = F P F^T + G Q G^T with full F = blockdiag(J1, I), G = [J2 A; 0]."""
+# What a textbook implementation over the full state costs (O(n^3) products): the "naive"
+# columns of the table. The tests' references for the same equations are tests/oracles/.
+
+
+def _naive_predict(x: FloatArray, P: FloatArray, u: FloatArray, Q: FloatArray):
+    """x' = f(x, u); P' = F P F^T + G Q G^T with the full F = blockdiag(J1, I), G = [J2 A; 0]."""
     n = x.shape[0]
     J1, J2 = geo.compose_jacobians(x[:3], u)
     F = np.eye(n)
@@ -50,35 +54,25 @@ def dense_predict(x: FloatArray, P: FloatArray, u: FloatArray, Q: FloatArray):
     return x2, F @ P @ F.T + G @ Q @ G.T
 
 
-def dense_update(x: FloatArray, P: FloatArray, slots: list[int], zs: FloatArray, R: FloatArray):
-    """Stacked update with the full H (2q x n) and the dense Joseph form.
-
-    S = H P H^T + R; K = P H^T S^-1; x' = x + K v; P' = (I - K H) P (I - K H)^T + K R K^T.
-    """
-    n, q = x.shape[0], len(slots)
-    H = np.zeros((2 * q, n))
-    v = np.zeros(2 * q)
-    for a, s in enumerate(slots):
-        i = 3 + 2 * s
-        Hr, Hl = geo.range_bearing_jacobians(x[:3], x[i:i + 2])
-        H[2 * a:2 * a + 2, :3] = Hr
-        H[2 * a:2 * a + 2, i:i + 2] = Hl
-        d = np.asarray(zs[a]) - geo.range_bearing(x[:3], x[i:i + 2])
-        d[1] = geo.wrap_angle(d[1])
-        v[2 * a:2 * a + 2] = d
-    Rb = np.kron(np.eye(q), R)
-    S = H @ P @ H.T + Rb
+def _naive_update(x: FloatArray, P: FloatArray, i: int, z: FloatArray, R: FloatArray):
+    """One observation z of the landmark at state index i, full H (2 x n), dense Joseph form:
+    S = H P H^T + R; K = P H^T S^-1; P' = (I - K H) P (I - K H)^T + K R K^T."""
+    n = x.shape[0]
+    H = np.zeros((2, n))
+    H[:, :3], H[:, i:i + 2] = geo.range_bearing_jacobians(x[:3], x[i:i + 2])
+    v = np.asarray(z, dtype=np.float64) - geo.range_bearing(x[:3], x[i:i + 2])
+    v[1] = geo.wrap_angle(v[1])
+    S = H @ P @ H.T + R
     K = P @ H.T @ np.linalg.inv(S)
     IKH = np.eye(n) - K @ H
-    return x + K @ v, IKH @ P @ IKH.T + K @ Rb @ K.T
+    return x + K @ v, IKH @ P @ IKH.T + K @ R @ K.T
 
 
-def dense_augment(x: FloatArray, P: FloatArray, z: FloatArray, R: FloatArray):
-    """x' = [x; g(x_r, z)]; P' = Y blockdiag(P, R) Y^T with Y = [[I, 0], [G_x, G_z]]."""
+def _naive_augment(x: FloatArray, P: FloatArray, z: FloatArray, R: FloatArray):
+    """x' = [x; g(x_r, z)]; P' = Y blockdiag(P, R) Y^T with the full Y = [[I, 0], [G_x, G_z]]."""
     n = x.shape[0]
     Gr, Gz = geo.landmark_from_range_bearing_jacobians(x[:3], z)
-    Y = np.zeros((n + 2, n + 2))
-    Y[:n, :n] = np.eye(n)
+    Y = np.eye(n + 2)
     Y[n:, :3] = Gr
     Y[n:, n:] = Gz
     big = np.zeros((n + 2, n + 2))
@@ -149,7 +143,8 @@ def random_state(n: int, rng: np.random.Generator) -> tuple[FloatArray, FloatArr
 def _make_ekf(x: FloatArray, P: FloatArray) -> EKFSLAM:
     ekf = EKFSLAM(EKFConfig(initial_capacity=(x.shape[0] - 3) // 2 + 4))
     sensor = SensorSpec()
-    ekf.reset(ScenarioInfo("perf", 0, 1.0, x[:3].copy(), P[:3, :3].copy(), sensor))
+    info = ScenarioInfo("perf", 0, 1.0, x[:3].copy(), P[:3, :3].copy(), sensor)
+    ekf.reset(info, np.random.default_rng(0))  # the EKF draws nothing from it
     ekf.set_state(x, P, list(range((x.shape[0] - 3) // 2)))
     return ekf
 
@@ -219,9 +214,9 @@ def measure_naive(n: int, seed: int = 0) -> dict[str, float]:
     big = x.shape[0] > 900  # seconds per call: one untimed-warm-up-free repetition
     nreps, warm = (1, False) if big else (3, True)
     return {
-        "naive_predict": _time(lambda: dense_predict(x, P, u, Q), nreps, warm),
-        "naive_update": _time(lambda: dense_update(x, P, [s], z_obs[None, :], R), nreps, warm),
-        "naive_augment": _time(lambda: dense_augment(x, P, np.array([3.0, 0.4]), R), nreps,
+        "naive_predict": _time(lambda: _naive_predict(x, P, u, Q), nreps, warm),
+        "naive_update": _time(lambda: _naive_update(x, P, 3 + 2 * s, z_obs, R), nreps, warm),
+        "naive_augment": _time(lambda: _naive_augment(x, P, np.array([3.0, 0.4]), R), nreps,
                                warm),
     }
 

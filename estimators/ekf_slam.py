@@ -1,4 +1,5 @@
-"""EKF-SLAM, the lecture's stochastic map, and its two consistency variants (FEJ and ideal).
+"""EKF-SLAM, the lecture's stochastic map (``ekf``); its consistency variants (FEJ and ideal,
+:mod:`slamcmp.estimators.ekf_variants`) change only the linearisation points.
 
 The state is the robot pose and two coordinates per mapped landmark,
 ``x = [x_r (3), l_1 (2), ..., l_m (2)]`` (world frame, metres / radians), with the full
@@ -32,7 +33,7 @@ O(1) growth per landmark); only its LOWER triangle (row >= column) is kept, so P
 by construction (no separate symmetrisation pass is needed) and every update touches half the
 matrix. :meth:`EKFSLAM.state` returns the full symmetric matrix.
 
-Linearisation points (the only difference between the three estimators of this module):
+Linearisation points (the only difference between ``ekf`` and its variants):
 
 * ``ekf`` (:class:`EKFSLAM`): every Jacobian at the current estimate.
 * ``ekf-fej`` (:class:`FEJEKF`), the first-estimates Jacobian EKF of Huang, Mourikis &
@@ -56,10 +57,8 @@ Performance figures: :mod:`slamcmp.estimators.ekf_perf` (``slamcmp perf ekf``).
 
 from __future__ import annotations
 
-import ctypes
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -67,10 +66,13 @@ import scipy.linalg
 import scipy.linalg.lapack
 from scipy.stats import chi2
 
-from slamcmp import EstimatorError, UsageError
+from slamcmp import EstimatorError
 from slamcmp import geometry as geo
 from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, ScenarioInfo, SensorSpec, Step
-from slamcmp.estimators.base import Estimate, StepEstimate, TruthOracle
+from slamcmp.estimators.base import Estimate, StepEstimate
+from slamcmp.estimators.ekf_linalg import sym_rank_update, symmetric_from_lower
+from slamcmp.estimators.registry import register
+from slamcmp.validate import enforce, invalid, option
 
 _ASSOCIATIONS = ("known", "nn")
 _UPDATES = ("sequential", "stacked")
@@ -97,108 +99,35 @@ class EKFConfig:
     sensor (a sensitivity study, or the deliberately broken estimator of the tests).
     """
 
-    association: str = "known"
-    gate_prob: float = 0.99
-    new_landmark_prob: float = 0.99999
-    update: str = "sequential"
+    association: str = option("known", choices=_ASSOCIATIONS)
+    gate_prob: float = option(0.99, gt=0.0, lt=1.0)
+    new_landmark_prob: float = option(0.99999, gt=0.0, lt=1.0)
+    update: str = option("sequential", choices=_UPDATES)
     map_management: bool = False
-    learn_rate: float = 1.0
-    forget_rate: float = 1.0
+    learn_rate: float = option(1.0, gt=0.0)
+    forget_rate: float = option(1.0, gt=0.0)
     credibility_min: float = 0.0
-    visibility_margin: float = 0.9
-    initial_capacity: int = 64
-    measurement_noise_scale: float = 1.0
+    visibility_margin: float = option(0.9, gt=0.0)
+    initial_capacity: int = option(64, ge=1)
+    measurement_noise_scale: float = option(1.0, gt=0.0)
 
-    def validate(self) -> None:
-        """Raise UsageError naming the field for an invalid value."""
-        if self.association not in _ASSOCIATIONS:
-            raise UsageError(f"ekf option association must be one of {_ASSOCIATIONS}, "
-                             f"got {self.association!r}")
-        if self.update not in _UPDATES:
-            raise UsageError(f"ekf option update must be one of {_UPDATES}, got {self.update!r}")
-        for name in ("gate_prob", "new_landmark_prob"):
-            p = getattr(self, name)
-            if not 0.0 < p < 1.0:
-                raise UsageError(f"ekf option {name} must be in (0, 1), got {p!r}")
+    def __post_init__(self) -> None:
+        enforce(self)
+
+    def check(self) -> None:
+        """Rules between options (each option's own range is declared on its field)."""
         if self.association == "nn" and self.new_landmark_prob <= self.gate_prob:
-            raise UsageError(f"ekf option new_landmark_prob ({self.new_landmark_prob}) must "
-                             f"exceed gate_prob ({self.gate_prob})")
-        for name in ("learn_rate", "forget_rate", "visibility_margin", "measurement_noise_scale"):
-            if not getattr(self, name) > 0.0:
-                raise UsageError(f"ekf option {name} must be positive, got {getattr(self, name)!r}")
-        if self.initial_capacity < 1:
-            raise UsageError(f"ekf option initial_capacity must be >= 1, "
-                             f"got {self.initial_capacity!r}")
+            raise invalid("new_landmark_prob", self.new_landmark_prob,
+                          f"must exceed gate_prob ({self.gate_prob})")
 
 
-# --------------------------------------------------------------------------------------------
-# BLAS: a symmetric rank-2k update of the lower triangle of a sub-block of a larger buffer.
-# scipy.linalg.blas wrappers cannot take a leading dimension (they would copy the sub-block),
-# so the Fortran routine is called through the function pointer scipy exports for Cython.
 
-
-@lru_cache(maxsize=1)
-def _dsyr2k() -> Any:
-    try:
-        from scipy.linalg import cython_blas
-
-        capsule = cython_blas.__pyx_capi__["dsyr2k"]
-        get_name = ctypes.pythonapi.PyCapsule_GetName
-        get_name.restype = ctypes.c_char_p
-        get_name.argtypes = [ctypes.py_object]
-        get_pointer = ctypes.pythonapi.PyCapsule_GetPointer
-        get_pointer.restype = ctypes.c_void_p
-        get_pointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
-        address = get_pointer(capsule, get_name(capsule))
-        d, i, c = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int), ctypes.c_char_p
-        proto = ctypes.CFUNCTYPE(None, c, c, i, i, d, d, i, d, i, d, d, i)
-        return proto(address)
-    except Exception:  # pragma: no cover - BLAS without the Cython export: numpy fallback
-        return None
-
-
-def sym_rank_update(P: FloatArray, n: int, A: FloatArray, B: FloatArray) -> None:
-    """In place: lower triangle of P[:n, :n] += A B^T + B A^T, with A, B of shape (n, k).
-
-    P is a C-ordered square buffer (any size >= n); entries above the diagonal are left as they
-    were. One dsyr2k call (O(n^2 k)), no temporary of size n^2.
-    """
-    f = _dsyr2k()
-    if f is None or not P.flags.c_contiguous or P.dtype != np.float64:
-        P[:n, :n] += A @ B.T + B @ A.T
-        return
-    Af = np.asfortranarray(A, dtype=np.float64)
-    Bf = np.asfortranarray(B, dtype=np.float64)
-    d = ctypes.POINTER(ctypes.c_double)
-    one = ctypes.c_double(1.0)
-    nn, kk, ld = ctypes.c_int(n), ctypes.c_int(Af.shape[1]), ctypes.c_int(P.shape[1])
-    # Fortran sees the row-major buffer as P^T (column-major, leading dimension = row length):
-    # its upper triangle is our lower one.
-    f(b"U", b"N", ctypes.byref(nn), ctypes.byref(kk), ctypes.byref(one),
-      Af.ctypes.data_as(d), ctypes.byref(nn), Bf.ctypes.data_as(d), ctypes.byref(nn),
-      ctypes.byref(one), P.ctypes.data_as(d), ctypes.byref(ld))
-
-
-@lru_cache(maxsize=8)
-def _upper(w: int) -> tuple[Any, Any]:
-    return np.triu_indices(w, 1)
-
-
-def _sym(D: FloatArray) -> FloatArray:
-    """The symmetric matrix whose lower triangle is that of D (a new array)."""
-    out = np.array(D, dtype=np.float64)
-    i, j = _upper(out.shape[0])
-    out[i, j] = out[j, i]
-    return out
-
-
-def _wrap(a: FloatArray) -> FloatArray:
-    return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
-
-
-# --------------------------------------------------------------------------------------------
-
-
+@register(
+    "ekf",
+    summary="EKF-SLAM, the lecture's stochastic map (compounding, Mahalanobis gate, Joseph update)",
+    family="filter",
+    config=EKFConfig,
+)
 class EKFSLAM:
     """EKF-SLAM (``ekf``): Jacobians at the current estimate. See the module docstring.
 
@@ -207,18 +136,15 @@ class EKFSLAM:
     :meth:`augment`, :meth:`state`, :meth:`set_state`.
     """
 
-    requires_oracle = False
-    linearisation = "estimate"
-
     def __init__(self, config: EKFConfig | None = None) -> None:
         self.config = config if config is not None else EKFConfig()
-        self.config.validate()
         self._k = 0
         self._n = 0
 
     # ---------------------------------------------------------------- protocol
 
-    def reset(self, info: ScenarioInfo) -> None:
+    def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
+        """Start from the prior; the filter is deterministic (``rng`` is not used)."""
         mean = np.asarray(info.prior_mean, dtype=np.float64)
         cov = np.asarray(info.prior_cov, dtype=np.float64)
         if mean.shape != (3,) or cov.shape != (3, 3):
@@ -283,7 +209,7 @@ class EKFSLAM:
         self._counters["gated"] += n_gated
         if self.config.map_management:
             self._manage_map(seen, m_before)
-        pose, cov = self._x[:3].copy(), _sym(self._P[:3, :3])
+        pose, cov = self._x[:3].copy(), symmetric_from_lower(self._P[:3, :3])
         self._poses.append(pose)
         self._covs.append(cov)
         return StepEstimate(
@@ -298,7 +224,7 @@ class EKFSLAM:
         covs = np.empty((m, 2, 2))
         for s in range(m):
             i = 3 + 2 * s
-            covs[s] = _sym(self._P[i:i + 2, i:i + 2])
+            covs[s] = symmetric_from_lower(self._P[i:i + 2, i:i + 2])
         counters = {k: float(v) for k, v in self._counters.items()}
         counters["landmarks"] = float(m)
         return Estimate(
@@ -319,7 +245,7 @@ class EKFSLAM:
     def state(self) -> tuple[FloatArray, FloatArray, list[int]]:
         """Copies of the state mean (n,), the full symmetric covariance (n, n), the labels."""
         n = self._n
-        return self._x[:n].copy(), _sym(self._P[:n, :n]), list(self._labels)
+        return self._x[:n].copy(), symmetric_from_lower(self._P[:n, :n]), list(self._labels)
 
     def set_state(self, x: FloatArray, P: FloatArray, labels: list[int]) -> None:
         """Replace the state (tests, benchmarks). Call after :meth:`reset`. Inputs are copied."""
@@ -355,7 +281,7 @@ class EKFSLAM:
         x_r = self._x[:3].copy()
         x_new = geo.compose(x_r, u)
         J1, Jn = self._propagation_jacobians(x_r, u, x_new)  # Jn = J2 A
-        Prr = _sym(P[:3, :3])
+        Prr = symmetric_from_lower(P[:3, :3])
         Prr = J1 @ Prr @ J1.T + Jn @ Q @ Jn.T
         P[:3, :3] = 0.5 * (Prr + Prr.T)
         if n > 3:
@@ -398,7 +324,7 @@ class EKFSLAM:
         zhat, Sinv = self._predicted_measurements()
         for j in range(z.shape[0]):
             v = z[j] - zhat
-            v[:, 1] = _wrap(v[:, 1])
+            v[:, 1] = geo.wrap_angle(v[:, 1])
             d2 = np.einsum("li,lij,lj->l", v, Sinv, v)
             s = int(np.argmin(d2))
             if d2[s] < self._gate:
@@ -417,12 +343,12 @@ class EKFSLAM:
         dx, dy = L[:, 0] - xr[0], L[:, 1] - xr[1]
         q = dx * dx + dy * dy
         r = np.sqrt(q)
-        zhat = np.column_stack([r, _wrap(np.arctan2(dy, dx) - xr[2])])
+        zhat = np.column_stack([r, geo.wrap_angle(np.arctan2(dy, dx) - xr[2])])
         Hr = np.zeros((m, 2, 3))
         Hr[:, 0, 0], Hr[:, 0, 1] = -dx / r, -dy / r
         Hr[:, 1, 0], Hr[:, 1, 1], Hr[:, 1, 2] = dy / q, -dx / q, -1.0
         Hl = -Hr[:, :, :2]
-        Prr = _sym(P[:3, :3])
+        Prr = symmetric_from_lower(P[:3, :3])
         Plr = P[3:n, :3].reshape(m, 2, 3)
         i = 3 + 2 * np.arange(m)
         Pll = np.empty((m, 2, 2))
@@ -486,7 +412,8 @@ class EKFSLAM:
     def _mahalanobis(self, s: int, Hr: FloatArray, Hl: FloatArray, v: FloatArray) -> float:
         """Step 4: d^2 = v^T S^-1 v with S = H P H^T + R from the four blocks of P. O(1)."""
         i, P = 3 + 2 * s, self._P
-        Prr, Plr, Pll = _sym(P[:3, :3]), P[i:i + 2, :3], _sym(P[i:i + 2, i:i + 2])
+        Prr, Plr = symmetric_from_lower(P[:3, :3]), P[i:i + 2, :3]
+        Pll = symmetric_from_lower(P[i:i + 2, i:i + 2])
         HlPlrHr = Hl @ Plr @ Hr.T
         S = Hr @ Prr @ Hr.T + HlPlrHr + HlPlrHr.T + Hl @ Pll @ Hl.T + self._R
         a, b, d = float(S[0, 0]), 0.5 * float(S[0, 1] + S[1, 0]), float(S[1, 1])
@@ -502,7 +429,7 @@ class EKFSLAM:
         n, P = self._n, self._P
         out = np.empty((n, w))
         out[:c] = P[c:c + w, :c].T
-        out[c:c + w] = _sym(P[c:c + w, c:c + w])
+        out[c:c + w] = symmetric_from_lower(P[c:c + w, c:c + w])
         out[c + w:] = P[c + w:n, c:c + w]
         return out
 
@@ -602,7 +529,7 @@ class EKFSLAM:
         xr = self._x[:3]
         L = self._x[3:self._n].reshape(m, 2)
         r = np.hypot(L[:, 0] - xr[0], L[:, 1] - xr[1])
-        b = _wrap(np.arctan2(L[:, 1] - xr[1], L[:, 0] - xr[0]) - xr[2])
+        b = geo.wrap_angle(np.arctan2(L[:, 1] - xr[1], L[:, 0] - xr[0]) - xr[2])
         in_view = (r >= sensor.min_range) & (r <= cfg.visibility_margin * sensor.max_range)
         if sensor.fov < 2.0 * math.pi:
             in_view &= np.abs(b) <= cfg.visibility_margin * 0.5 * sensor.fov
@@ -622,7 +549,7 @@ class EKFSLAM:
         n = self._n
         keep_s = [s for s in range(len(self._labels)) if s not in set(slots)]
         keep = np.concatenate([np.arange(3)] + [np.arange(3 + 2 * s, 5 + 2 * s) for s in keep_s])
-        full = _sym(self._P[:n, :n])
+        full = symmetric_from_lower(self._P[:n, :n])
         n2 = keep.size
         self._x[:n2] = self._x[keep]
         self._P[:n2, :n2] = full[np.ix_(keep, keep)]
@@ -666,107 +593,3 @@ class EKFSLAM:
     ) -> tuple[FloatArray, FloatArray]:
         """(G_r (2x3), G_z (2x2)) of the inverse model, at the current estimate and z."""
         return geo.landmark_from_range_bearing_jacobians(x_r, z)
-
-
-def _j1_from_displacement(d: FloatArray) -> FloatArray:
-    """[[1, 0, -d_y], [0, 1, d_x], [0, 0, 1]] = [[I, J d], [0, 1]]."""
-    return np.array([[1.0, 0.0, -float(d[1])], [0.0, 1.0, float(d[0])], [0.0, 0.0, 1.0]])
-
-
-class FEJEKF(EKFSLAM):
-    """First-estimates Jacobian EKF (``ekf-fej``; Huang, Mourikis & Roumeliotis 2008/2010).
-
-    Propagation:  J1 = [[I, J (p_{k|k-1} - p_{k-1|k-2})], [0, 1]]  (prior estimates; the prior
-                  of pose 0 is the prior mean); noise Jacobian J2 A at the current estimate.
-    Measurement:  H at (x_{k|k-1}, l^first): the robot's propagated estimate of this step and
-                  the landmark's first estimate. Innovations use the current estimates.
-    Augmentation: at the current estimate (it defines the first estimate).
-    Unknown-association matching uses the current-estimate Jacobians.
-    """
-
-    linearisation = "first-estimates"
-
-    def _on_reset(self, info: ScenarioInfo) -> None:
-        self._first: dict[int, FloatArray] = {}
-        self._prior = np.asarray(info.prior_mean, dtype=np.float64).copy()  # x_{k|k-1}
-
-    def _after_predict(self, x_pred: FloatArray) -> None:
-        self._prior = x_pred.copy()
-
-    def _on_new_landmark(self, label: int, l: FloatArray) -> None:
-        self._first[label] = l
-
-    def _on_remove(self, labels: list[int]) -> None:
-        for v in labels:
-            self._first.pop(v, None)
-
-    def _propagation_jacobians(
-        self, x_post: FloatArray, u: FloatArray, x_pred: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        J1 = _j1_from_displacement(x_pred[:2] - self._prior[:2])  # p_{k|k-1} - p_{k-1|k-2}
-        _, J2 = geo.compose_jacobians(x_post, u)
-        return J1, J2 @ geo.perturbation_jacobian(u)
-
-    def _measurement_jacobians(self, s: int) -> tuple[FloatArray, FloatArray]:
-        return geo.range_bearing_jacobians(self._prior, self._first[self._labels[s]])
-
-
-class IdealEKF(EKFSLAM):
-    """Ideal EKF (``ekf-ideal``, an oracle): every Jacobian at the ground truth.
-
-    Propagation:  J1 = [[I, J (p_k - p_{k-1})], [0, 1]] and noise Jacobian
-                  blockdiag(R(th_k), 1) (= J2 A at the truth), true poses p.
-    Measurement:  H at (true pose k, true landmark); augmentation: G at (true pose k,
-                  h(true pose k, true landmark)). Innovations use the estimates.
-    The truth arrives only through :meth:`attach_oracle` (called by run_estimator because
-    ``requires_oracle`` is True). Needs known association; landmark truth is the initial one.
-    """
-
-    requires_oracle = True
-    linearisation = "truth"
-
-    def __init__(self, config: EKFConfig | None = None) -> None:
-        super().__init__(config)
-        if self.config.association != "known":
-            raise UsageError("ekf-ideal needs association = 'known' (its truth is looked up by "
-                             f"dataset id), got {self.config.association!r}")
-        self._oracle: TruthOracle | None = None
-
-    def attach_oracle(self, oracle: TruthOracle) -> None:
-        """The oracle channel: ground-truth poses (N+1, 3) and landmarks by dataset id."""
-        self._oracle = oracle
-
-    def _on_reset(self, info: ScenarioInfo) -> None:
-        if self._oracle is None:
-            raise EstimatorError("ekf-ideal: no truth oracle attached (attach_oracle was not "
-                                 "called before reset)")
-
-    def _true_pose(self, k: int) -> FloatArray:
-        assert self._oracle is not None
-        if not 0 <= k < self._oracle.poses.shape[0]:
-            raise EstimatorError(f"step {k}: the oracle has no true pose {k}")
-        return self._oracle.poses[k]
-
-    def _true_landmark(self, label: int) -> FloatArray:
-        assert self._oracle is not None
-        try:
-            return np.asarray(self._oracle.landmarks[label], dtype=np.float64)
-        except KeyError:
-            raise EstimatorError(f"step {self._k}: the oracle has no landmark {label}") from None
-
-    def _propagation_jacobians(
-        self, x_post: FloatArray, u: FloatArray, x_pred: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        a, b = self._true_pose(self._k - 1), self._true_pose(self._k)
-        return _j1_from_displacement(b[:2] - a[:2]), geo.perturbation_jacobian(b)
-
-    def _measurement_jacobians(self, s: int) -> tuple[FloatArray, FloatArray]:
-        return geo.range_bearing_jacobians(
-            self._true_pose(self._k), self._true_landmark(self._labels[s]))
-
-    def _augmentation_jacobians(
-        self, label: int, x_r: FloatArray, z: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        xt = self._true_pose(self._k)
-        return geo.landmark_from_range_bearing_jacobians(
-            xt, geo.range_bearing(xt, self._true_landmark(label)))

@@ -1,160 +1,192 @@
-"""Estimators by name, each with a typed (frozen dataclass) configuration.
+"""Estimators by name: an open registry, filled beside each estimator class.
 
-The CLI and the suites pick estimators and their options by name::
+An estimator module registers its class where it defines it::
+
+    from slamcmp.estimators.registry import register
+
+    @register("isam2", summary="GTSAM iSAM2, ...", family="smoother", config=ISAM2Config)
+    class ISAM2Smoother: ...
+
+and the CLI and the suites pick estimators and their options by name::
 
     est = make("ekf", {"gate_prob": 0.99})
 
-Modules are imported only when an estimator is asked for, so an EKF-only run never imports
-gtsam. Unknown names and unknown or mistyped options raise :class:`~slamcmp.UsageError`.
+The packaged estimator modules (:data:`BUILTIN_MODULES`) are imported only when a name is looked
+up, in order, until the name is found: an EKF-only run never imports gtsam. A user's estimator
+lives in a module of its own; naming that module (``module`` of :func:`get`, the ``module`` key
+of a suite's ``[[estimator]]`` table) imports it, in the parent and in every worker process.
+Unknown names raise :class:`~slamcmp.UsageError`; unknown or invalid options raise the one-line
+:class:`~slamcmp.validate.OptionError` of :mod:`slamcmp.validate`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
-from slamcmp import UsageError
+from slamcmp import UsageError, validate
+
+#: Packaged estimator modules, in lookup order (numpy-only ones first).
+BUILTIN_MODULES = (
+    "slamcmp.estimators.ekf_slam",
+    "slamcmp.estimators.ekf_variants",
+    "slamcmp.estimators.ekf_localization",
+    "slamcmp.estimators.localization_grid",
+    "slamcmp.estimators.localization_mcl",
+    "slamcmp.estimators.gtsam_batch",
+    "slamcmp.estimators.gtsam_isam2",
+    "slamcmp.estimators.gtsam_fixed_lag",
+    "slamcmp.estimators.gtsam_sliding_window",
+    "slamcmp.estimators.localization_fg",
+)
+
+FAMILIES = ("filter", "smoother", "localization")
+PHASES = ("online", "final")
 
 
 @dataclass(frozen=True)
 class EstimatorSpec:
-    """name; summary (one line for ``slamcmp list estimators``); family "filter" | "smoother";
-    module / cls / config: where the estimator class and its config dataclass live; phases: the
-    phases it produces ("online", "final"); oracle: True for references that see the truth."""
+    """One registered estimator.
+
+    name: registry name; summary: one line for ``slamcmp list estimators``; family: "filter" |
+    "smoother" | "localization"; cls: the estimator class (built as ``cls(config)``); config: its
+    options dataclass (see :mod:`slamcmp.validate`); phases: the phases it produces ("online",
+    "final"; batch has no online estimate); oracle: a reference that sees the ground truth
+    through the oracle channel (reports mark it); no_truth_reference: on data without ground
+    truth, the successful run of this kind with the lowest final chi-square is the reference the
+    others are compared with; module: where the class lives (imported by workers).
+    """
 
     name: str
     summary: str
     family: str
-    module: str
-    cls: str
-    config: str
-    phases: tuple[str, ...]
+    cls: type
+    config: type
+    phases: tuple[str, ...] = PHASES
     oracle: bool = False
+    no_truth_reference: bool = False
+
+    @property
+    def module(self) -> str:
+        return self.cls.__module__
 
 
-_SPECS: tuple[EstimatorSpec, ...] = (
-    EstimatorSpec(
-        "ekf",
-        "EKF-SLAM, the lecture's stochastic map (compounding, Mahalanobis gate, Joseph update)",
-        "filter",
-        "slamcmp.estimators.ekf_slam",
-        "EKFSLAM",
-        "EKFConfig",
-        ("online", "final"),
-    ),
-    EstimatorSpec(
-        "ekf-fej",
-        "FEJ-EKF (Huang, Mourikis & Roumeliotis): Jacobians at first landmark / prior estimates",
-        "filter",
-        "slamcmp.estimators.ekf_slam",
-        "FEJEKF",
-        "EKFConfig",
-        ("online", "final"),
-    ),
-    EstimatorSpec(
-        "ekf-ideal",
-        "ideal EKF, a reference: every Jacobian at the ground truth (oracle channel)",
-        "filter",
-        "slamcmp.estimators.ekf_slam",
-        "IdealEKF",
-        "EKFConfig",
-        ("online", "final"),
-        oracle=True,
-    ),
-    EstimatorSpec(
-        "ekf-loc",
-        "EKF localization with the landmark map given (the lecture's five steps)",
-        "filter",
-        "slamcmp.estimators.ekf_localization",
-        "EKFLocalization",
-        "EKFLocConfig",
-        ("online", "final"),
-        oracle=True,
-    ),
-    EstimatorSpec(
-        "batch",
-        "GTSAM Levenberg-Marquardt over the whole graph at the end (no online estimate)",
-        "smoother",
-        "slamcmp.estimators.gtsam_smoothers",
-        "BatchLM",
-        "BatchConfig",
-        ("final",),
-    ),
-    EstimatorSpec(
-        "isam2",
-        "GTSAM iSAM2, updated each step with the new factors only",
-        "smoother",
-        "slamcmp.estimators.gtsam_smoothers",
-        "ISAM2Smoother",
-        "ISAM2Config",
-        ("online", "final"),
-    ),
-    EstimatorSpec(
-        "fixed-lag",
-        "GTSAM incremental fixed-lag smoother that keeps every landmark",
-        "smoother",
-        "slamcmp.estimators.gtsam_smoothers",
-        "FixedLagSmoother",
-        "FixedLagConfig",
-        ("online", "final"),
-    ),
-)
+_SPECS: dict[str, EstimatorSpec] = {}
+_LOADED: set[str] = set()
 
-SPECS: dict[str, EstimatorSpec] = {s.name: s for s in _SPECS}
+
+def register(
+    name: str,
+    *,
+    summary: str,
+    family: str,
+    config: type,
+    phases: tuple[str, ...] = PHASES,
+    oracle: bool = False,
+    no_truth_reference: bool = False,
+) -> Callable[[type], type]:
+    """Class decorator: register the decorated estimator class under ``name``."""
+    if family not in FAMILIES:
+        raise ValueError(f"estimator {name!r}: family must be one of {FAMILIES}, got {family!r}")
+    if not phases or any(p not in PHASES for p in phases):
+        raise ValueError(f"estimator {name!r}: phases must be a subset of {PHASES}, got {phases}")
+    if not dataclasses.is_dataclass(config):
+        raise TypeError(f"estimator {name!r}: config must be a dataclass, got {config!r}")
+
+    def decorate(cls: type) -> type:
+        spec = EstimatorSpec(name, summary, family, cls, config, tuple(phases), oracle,
+                             no_truth_reference)
+        old = _SPECS.get(name)
+        if old is not None and (old.cls.__module__, old.cls.__qualname__) != (
+            cls.__module__, cls.__qualname__
+        ):
+            raise ValueError(
+                f"estimator name {name!r} is taken by {old.cls.__module__}.{old.cls.__qualname__}"
+            )
+        _SPECS[name] = spec
+        cls.requires_oracle = oracle  # read by run_estimator: only oracles get the truth
+        return cls
+
+    return decorate
+
+
+def unregister(name: str) -> None:
+    """Remove ``name`` (tests and notebooks that register estimators of their own)."""
+    _SPECS.pop(name, None)
+
+
+@contextmanager
+def registered(name: str, cls: type, **kwargs: Any) -> Iterator[EstimatorSpec]:
+    """Register ``cls`` under ``name`` for the duration of a ``with`` block."""
+    register(name, **kwargs)(cls)
+    try:
+        yield _SPECS[name]
+    finally:
+        unregister(name)
+
+
+def _import(module: str) -> None:
+    if module in _LOADED:
+        return
+    try:
+        importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and module.startswith(exc.name):
+            raise UsageError(f"estimator module {module!r} not found") from None
+        raise
+    _LOADED.add(module)
+
+
+def load_all() -> None:
+    """Import every packaged estimator module (for listings)."""
+    for module in BUILTIN_MODULES:
+        _import(module)
 
 
 def names() -> list[str]:
-    return list(SPECS)
+    """Every registered name (packaged ones in their modules' order, then the others)."""
+    load_all()
+    return list(_SPECS)
 
 
-def get(name: str) -> EstimatorSpec:
-    try:
-        return SPECS[name]
-    except KeyError:
-        raise UsageError(f"unknown estimator {name!r}; known: {', '.join(SPECS)}") from None
+def specs() -> list[EstimatorSpec]:
+    load_all()
+    return list(_SPECS.values())
 
 
-def config_class(name: str) -> type:
-    spec = get(name)
-    return getattr(importlib.import_module(spec.module), spec.config)
+def get(name: str, module: str | None = None) -> EstimatorSpec:
+    """The spec of ``name``, importing ``module`` first when given, else the packaged modules
+    one by one until the name is registered."""
+    if module is not None:
+        _import(module)
+    if name in _SPECS:
+        return _SPECS[name]
+    for mod in BUILTIN_MODULES:
+        _import(mod)
+        if name in _SPECS:
+            return _SPECS[name]
+    raise UsageError(f"unknown estimator {name!r}; known: {', '.join(_SPECS)}")
 
 
-def make_config(name: str, options: dict[str, Any] | None = None) -> Any:
-    """Build the config dataclass of ``name`` from a plain dict, checking names and types."""
-    cls = config_class(name)
-    options = dict(options or {})
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    for key, value in options.items():
-        if key not in fields:
-            raise UsageError(
-                f"estimator {name!r}: unknown option {key!r}; options: {', '.join(fields)}"
-            )
-        default = getattr(cls(), key)
-        if isinstance(default, bool) and not isinstance(value, bool):
-            raise UsageError(
-                f"estimator {name!r}: option {key!r} must be true/false, got {value!r}"
-            )
-        if isinstance(default, (int, float)) and not isinstance(default, bool):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise UsageError(
-                    f"estimator {name!r}: option {key!r} must be a number, got {value!r}"
-                )
-            if isinstance(default, float):
-                options[key] = float(value)
-        if isinstance(default, str) and not isinstance(value, str):
-            raise UsageError(f"estimator {name!r}: option {key!r} must be a string, got {value!r}")
-    return cls(**options)
+def make_config(name: str, options: dict[str, Any] | None = None, *, where: str = "",
+                module: str | None = None) -> Any:
+    """The options dataclass of ``name`` built from a plain dict (names, types, constraints)."""
+    spec = get(name, module)
+    return validate.build(spec.config, options, where or f"estimator {name!r}")
 
 
-def make(name: str, options: dict[str, Any] | None = None) -> Any:
+def make(name: str, options: dict[str, Any] | None = None, *, where: str = "",
+         module: str | None = None) -> Any:
     """A fresh estimator ``name`` configured with ``options``."""
-    spec = get(name)
-    config = make_config(name, options)
-    return getattr(importlib.import_module(spec.module), spec.cls)(config)
+    spec = get(name, module)
+    return spec.cls(make_config(name, options, where=where, module=module))
 
 
-def resolved_options(name: str, options: dict[str, Any] | None = None) -> dict[str, Any]:
+def resolved_options(name: str, options: dict[str, Any] | None = None, *,
+                     module: str | None = None) -> dict[str, Any]:
     """Every option of ``name`` with its value (defaults filled in), for manifests."""
-    return dataclasses.asdict(make_config(name, options))
+    return dataclasses.asdict(make_config(name, options, module=module))

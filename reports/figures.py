@@ -56,8 +56,8 @@ def save_png(fig: Figure, path: Path) -> Path:
 
 
 # --------------------------------------------------------------------------------------------
-# Report figures (reports/html.py composes them). Each draws on the Axes it is given, from
-# plain arrays; none creates a figure or touches pyplot state.
+# Report figures (the section modules of slamcmp.reports compose them). Each draws on the
+# Axes it is given, from plain arrays; none creates a figure or touches pyplot state.
 # --------------------------------------------------------------------------------------------
 
 from collections.abc import Sequence  # noqa: E402
@@ -282,11 +282,13 @@ def plot_anees_summary_on_axes(
     verdicts: Sequence[str],
     *,
     expected: float,
+    bounds_label: str = "95% bounds",
 ) -> None:
-    """ANEES per estimator (one row each) with its 95% interval, coloured by verdict.
+    """ANEES per estimator (one row each) with its interval, coloured by verdict.
 
     names (E,); anees, lower, upper (E,) (unitless); expected: the value of a consistent
-    estimator (the dof). Log x-axis when the values span decades.
+    estimator (the dof); bounds_label: the legend entry of the intervals (say their
+    coverage, 1 - alpha). Log x-axis when the values span decades.
     """
     y = np.arange(len(names))[::-1]
     for yi, a, lo, hi, v in zip(y, anees, lower, upper, verdicts, strict=True):
@@ -302,7 +304,7 @@ def plot_anees_summary_on_axes(
     use_log_if_spans_decades(ax, vals, decades=1.0, axis="x")
     handles = [ax.scatter([], [], s=55, color=VERDICT_COLOURS.get(k, "#999999"), edgecolors="black",
                           linewidths=0.5, label=k) for k in sorted(set(verdicts))]
-    handles.append(ax.plot([], [], color=BAND_COLOUR, lw=6, alpha=0.5, label="95% bounds")[0])
+    handles.append(ax.plot([], [], color=BAND_COLOUR, lw=6, alpha=0.5, label=bounds_label)[0])
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
 
 

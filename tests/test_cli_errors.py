@@ -3,12 +3,16 @@ traceback (run in a subprocess, so an uncaught exception would show)."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from slamcmp.baseline import config_digest
+
+FIVE_SEEDS = {"name": "demo", "seeds": 5}
 GOOD_SUITE = "seeds = 1\n[[scenario]]\nname='t'\nsource='loop'\n[[estimator]]\nname='ekf'\n"
 
 
@@ -57,47 +61,91 @@ CASES = [
     ("no run dir", {}, ["report", "nope"], 3, "nope"),
     ("manifest not an object", {"r/manifest.json": "[1, 2]"}, ["check", "r"], 3, "JSON object"),
     (
-        "thresholds suite not a table",
+        "no baseline for the suite",
         {
-            "r/manifest.json": '{"suite": "demo", "trials": []}',
+            "r/manifest.json": '{"suite": "demo", "trials": [], "config": {"name": "demo"}}',
             "r/metrics.csv": "scenario,estimator,seed,metric,value,unit,phase\n",
-            "t.toml": "demo = 5\n",
         },
-        ["check", "r", "--thresholds", "t.toml"],
-        3,
-        "must be a table",
+        ["check", "r"],
+        2,
+        "no baseline for suite 'demo': make one from a reference run with "
+        "`slamcmp check DIR --rebaseline --baseline FILE`",
     ),
     (
-        "thresholds entry not a table",
+        "rebaseline a user suite without --baseline",
         {
-            "r/manifest.json": '{"suite": "demo", "trials": []}',
+            "r/manifest.json": '{"suite": "demo", "trials": [], "config": {"name": "demo"}}',
             "r/metrics.csv": "scenario,estimator,seed,metric,value,unit,phase\n",
-            "t.toml": "[demo]\nthreshold = [5]\n",
         },
-        ["check", "r", "--thresholds", "t.toml"],
-        3,
-        "#1",
+        ["check", "r", "--rebaseline"],
+        2,
+        "give --baseline FILE",
     ),
     (
-        "thresholds is a folder",
+        "baseline of other seeds",
         {
-            "r/manifest.json": '{"suite": "demo", "trials": []}',
+            "r/manifest.json": '{"suite": "demo", "trials": [], "config": {"name": "demo", '
+            '"seeds": 2}}',
+            "r/metrics.csv": "scenario,estimator,seed,metric,value,unit,phase\n",
+            "b.json": json.dumps({"schema": 1, "suite": "demo", "config": FIVE_SEEDS,
+                                  "config_digest": config_digest(FIVE_SEEDS), "rows": []}),
+        },
+        ["check", "r", "--baseline", "b.json"],
+        2,
+        "r does not match the baseline b.json: run has 2 seeds, baseline 5 seeds",
+    ),
+    (
+        "baseline edited by hand",
+        {
+            "r/manifest.json": '{"suite": "demo", "trials": [], "config": {"name": "demo"}}',
+            "r/metrics.csv": "scenario,estimator,seed,metric,value,unit,phase\n",
+            "b.json": json.dumps({"schema": 1, "suite": "demo", "config": FIVE_SEEDS,
+                                  "config_digest": "sha256:0", "rows": []}),
+        },
+        ["check", "r", "--baseline", "b.json"],
+        3,
+        "config_digest does not match",
+    ),
+    (
+        "baseline not found",
+        {
+            "r/manifest.json": '{"suite": "demo", "trials": [], "config": {"name": "demo"}}',
+            "r/metrics.csv": "scenario,estimator,seed,metric,value,unit,phase\n",
+        },
+        ["check", "r", "--baseline", "nope.json"],
+        3,
+        "nope.json: baseline file not found",
+    ),
+    (
+        "baseline is a folder",
+        {
+            "r/manifest.json": '{"suite": "demo", "trials": [], "config": {"name": "demo"}}',
             "r/metrics.csv": "scenario,estimator,seed,metric,value,unit,phase\n",
             "d/x": "",
         },
-        ["check", "r", "--thresholds", "d"],
+        ["check", "r", "--baseline", "d"],
         3,
-        "cannot read thresholds",
+        "cannot read baseline",
+    ),
+    (
+        "rules entry not a table",
+        {
+            "r/manifest.json": '{"suite": "demo", "trials": [], "config": {"name": "demo"}}',
+            "r/metrics.csv": "scenario,estimator,seed,metric,value,unit,phase\n",
+            "t.toml": "ratio = [5]\n",
+        },
+        ["check", "r", "--rebaseline", "--baseline", "b.json", "--rules", "t.toml"],
+        3,
+        "t.toml: [[ratio]] #1: options must be a table, got 5",
     ),
     (
         "empty failures.csv",
         {
-            "r/manifest.json": '{"suite": "demo", "trials": []}',
+            "r/manifest.json": '{"suite": "demo", "trials": [], "config": {"name": "demo"}}',
             "r/metrics.csv": "scenario,estimator,seed,metric,value,unit,phase\n",
             "r/failures.csv": "",
-            "t.toml": "[demo]\n",
         },
-        ["check", "r", "--thresholds", "t.toml"],
+        ["check", "r", "--rebaseline", "--baseline", "b.json"],
         3,
         "failures.csv",
     ),

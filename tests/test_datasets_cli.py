@@ -60,7 +60,7 @@ def test_generate_bad_recipe_is_input_error(tmp_path, capsys):
     code, _, err = run(capsys, "dataset", "generate", str(p), "--out", str(tmp_path / "x"))
     assert code == 3
     assert_one_line_error(err)
-    assert "bad.toml" in err and "sensor.sigma_range" in err
+    assert "bad.toml" in err and "[sensor]: option 'sigma_range' must be > 0, got 0.0" in err
 
 
 def test_generate_from_recipe_file(tmp_path, capsys):

@@ -1,8 +1,12 @@
-"""Recipes (TOML -> Recipe, errors naming file/key/value, overrides) and the catalogue."""
+"""Recipes (TOML -> Recipe, one-line OptionErrors naming file/table/option/value, overrides)
+and the catalogue."""
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+from dataclasses import asdict, fields
 
 import numpy as np
 import pytest
@@ -16,7 +20,10 @@ from slamcmp.datasets.recipe import (
     recipe_from_dict,
     recipe_to_dict,
 )
+from slamcmp.datasets.recipe_tables import OdometryOptions, build_table
+from slamcmp.datasets.types import OdometryNoise
 from slamcmp.geometry import compose_many
+from slamcmp.validate import OptionError
 
 REQUIRED = {"loop", "figure8", "corridor", "manhattan", "dense", "sparse", "vanishing"}
 
@@ -75,43 +82,123 @@ to = [1.0, 2.0]
     assert r.landmark_events[0].to == (1.0, 2.0)
 
 
-@pytest.mark.parametrize(
-    "text, must_contain",
-    [
-        ("stepz = 3", ["stepz", "unknown key"]),
-        ("[sensor]\nmax_rang = 3.0", ["sensor.max_rang", "unknown key"]),
-        ('steps = "many"', ["steps", "'many'", "integer"]),
-        ("steps = 2.5", ["steps", "2.5", "integer"]),
-        ("dt = true", ["dt", "True", "number"]),
-        ("[sensor]\nsigma_range = -0.1", ["sensor.sigma_range", "-0.1", "positive"]),
-        ("[sensor]\nsigma_bearing = 0.0", ["sensor.sigma_bearing", "0.0", "positive"]),
-        ("[prior]\nsigma_theta = 0", ["prior.sigma_theta", "positive"]),
-        ("[odometry]\nfloor_trans = 0.0", ["odometry.floor_trans", "positive"]),
-        ("[odometry]\ntrans_per_m = -1", ["odometry.trans_per_m", "negative"]),
-        ("[sensor]\ndetection_prob = 1.5", ["sensor.detection_prob", "1.5"]),
-        ("[sensor]\nfov_deg = 400", ["sensor.fov_deg", "400"]),
-        ("[sensor]\nmin_range = 0.1\nsigma_range = 0.1", ["sensor.min_range", "0.1"]),
-        ("[trajectory]\nkind = \"spiral\"", ["trajectory.kind", "spiral", "circle"]),
-        ("[trajectory]\nkind = \"circle\"\nwidth = 3.0", ["trajectory.width", "circle"]),
-        ("[landmarks]\ncount = 3\ndensity = 0.1", ["landmarks.density", "either"]),
-        ("[trajectory]\nkind = \"loop\"\nwidth = 4\nheight = 4\ncorner_radius = 3",
-         ["trajectory", "corner_radius"]),
-        ("[[landmark_events]]\nstep = 5\nlandmark_id = 999",
-         ["landmark_events[0].landmark_id", "999"]),
-        ("[[landmark_events]]\nstep = 5\nlandmark_id = 1\naction = \"move\"", ["to", "required"]),
-        ("steps = 10\n[[landmark_events]]\nstep = 50\nlandmark_id = 1", ["step", "50"]),
-        ("base = \"nosuch\"", ["base", "nosuch", "loop"]),
-    ],
-)
-def test_recipe_errors_name_file_key_and_value(tmp_path, text, must_contain):
+# (recipe text, the message after "<file>: ") for each kind of mistake
+BAD_RECIPES = [
+    # unknown key: at the top, in a table, in an event; the allowed ones listed
+    ("stepz = 3", "unknown key 'stepz'; keys: name, purpose, dt, steps, speed, trajectory, "
+     "landmarks, sensor, odometry, prior, closure, landmark_events, base"),
+    ("[sensor]\nmax_rang = 3.0", "[sensor]: unknown option 'max_rang'; options: max_range, "
+     "min_range, fov_deg, sigma_range, sigma_bearing, detection_prob, spurious_rate"),
+    ("[trajectory]\nfoo = 1", "[trajectory]: unknown option 'foo'; options: kind, radius, "
+     "width, height, corner_radius, length, block, route, points"),
+    ("[[landmark_events]]\nstep = 5\nlandmark_id = 1\nx = 1",
+     "landmark_events[0]: unknown option 'x'; options: step, landmark_id, action, to"),
+    ("[[landmark_events]]\nstep = 5", "landmark_events[0]: missing option 'landmark_id'"),
+    # wrong type
+    ('steps = "many"', "option 'steps' must be an integer, got 'many'"),
+    ("steps = 2.5", "option 'steps' must be an integer, got 2.5"),
+    ("dt = true", "option 'dt' must be a number, got True"),
+    ("[closure]\nwindow_steps = 1.5",
+     "[closure]: option 'window_steps' must be an integer, got 1.5"),
+    ("sensor = 3", "[sensor]: options must be a table, got 3"),
+    ("[trajectory]\nkind = \"manhattan\"\nroute = [[0, 0], [1.5, 0]]",
+     "[trajectory]: option 'route[1]' must be an integer, got 1.5"),
+    ("landmark_events = 3",
+     "landmark_events must be written as [[landmark_events]] tables, got 3"),
+    # out of range (a zero or negative sigma, a bound, a choice, a non-finite number)
+    ("[sensor]\nmax_range = -1", "[sensor]: option 'max_range' must be > 0, got -1.0"),
+    ("[sensor]\nsigma_range = -0.1", "[sensor]: option 'sigma_range' must be > 0, got -0.1"),
+    ("[sensor]\nsigma_bearing = 0.0", "[sensor]: option 'sigma_bearing' must be > 0, got 0.0"),
+    ("[sensor]\nfov_deg = 400", "[sensor]: option 'fov_deg' must be <= 360, got 400.0"),
+    ("[sensor]\ndetection_prob = 1.5", "[sensor]: option 'detection_prob' must be <= 1, got 1.5"),
+    ("[prior]\nsigma_theta = 0", "[prior]: option 'sigma_theta' must be > 0, got 0.0"),
+    ("[odometry]\nfloor_trans = 0.0", "[odometry]: option 'floor_trans' must be > 0, got 0.0"),
+    ("[odometry]\ntrans_per_m = -1", "[odometry]: option 'trans_per_m' must be >= 0, got -1.0"),
+    ("[odometry]\nrot_per_m = inf", "[odometry]: option 'rot_per_m' must be finite, got inf"),
+    ("dt = inf", "option 'dt' must be finite, got inf"),
+    ("[landmarks]\ncount = -1", "[landmarks]: option 'count' must be >= 0, got -1"),
+    ("[trajectory]\nkind = \"spiral\"", "[trajectory]: option 'kind' must be one of circle, "
+     "loop, figure8, corridor, waypoints, manhattan, got 'spiral'"),
+    ("base = \"nosuch\"", "option 'base' must be one of loop, circle, corridor, dense, figure8, "
+     "manhattan, sparse, vanishing, got 'nosuch'"),
+    # cross-field rules (in the table's check()) and rules that need the whole recipe
+    ("[sensor]\nmin_range = 0.1\nsigma_range = 0.1", "[sensor]: option 'min_range' must be >= 5 "
+     "sigma_range = 0.5 (so a noisy range stays > 0), got 0.1"),
+    ("[sensor]\nmax_range = 0.3", "[sensor]: option 'max_range' must be > min_range 0.5, got 0.3"),
+    ("[trajectory]\nkind = \"circle\"\nwidth = 3.0", "[trajectory]: option 'width' is not a "
+     "parameter of kind 'circle' (its parameters: radius), got 3.0"),
+    ("[landmarks]\nlayout = \"grid\"\ncount = 3", "[landmarks]: option 'count' is not a "
+     "parameter of layout 'grid' (its parameters: spacing, region, margin), got 3"),
+    ("[landmarks]\ncount = 3\ndensity = 0.1",
+     "[landmarks]: option 'density' cannot be given with count (one or the other), got 0.1"),
+    ("[landmarks]\nmin_offset = 5.0",
+     "[landmarks]: option 'max_offset' must be >= min_offset 5, got 4.0"),
+    ("[landmarks]\nlayout = \"uniform\"\nregion = [1, 0, 2, 3]", "[landmarks]: option 'region' "
+     "needs xmin < xmax and ymin < ymax, got [1.0, 0.0, 2.0, 3.0]"),
+    ("[trajectory]\nkind = \"loop\"\nwidth = 4\nheight = 4\ncorner_radius = 3",
+     "[trajectory]: option 'kind' gives no valid path (corner_radius 3.0 is too large for the "
+     "segment from point 0 [0.0, 0.0] to point 1 [4.0, 0.0]), got 'loop'"),
+    ("[[landmark_events]]\nstep = 5\nlandmark_id = 1\naction = \"move\"",
+     "landmark_events[0]: option 'to' is required when action = 'move', got None"),
+    ("[[landmark_events]]\nstep = 5\nlandmark_id = 1\nto = [1, 2]",
+     "landmark_events[0]: option 'to' is only for action = 'move', got [1.0, 2.0]"),
+    ("[[landmark_events]]\nstep = 5\nlandmark_id = 999",
+     "landmark_events[0]: option 'landmark_id' names no landmark (ids 0..59), got 999"),
+    ("steps = 10\n[[landmark_events]]\nstep = 50\nlandmark_id = 1",
+     "landmark_events[0]: option 'step' is after the last step 10, got 50"),
+]
+
+
+@pytest.mark.parametrize("text, message", BAD_RECIPES)
+def test_every_recipe_mistake_is_one_option_error_line(tmp_path, text, message):
     p = write(tmp_path, text)
-    with pytest.raises(InputError) as exc:
+    with pytest.raises(OptionError) as exc:
         load_recipe(p)
-    msg = str(exc.value)
-    assert str(p) in msg
-    for s in must_contain:
-        assert s in msg, msg
-    assert "\n" not in msg
+    assert str(exc.value) == f"{p}: {message}"
+    assert isinstance(exc.value, InputError) and exc.value.exit_code == 3
+
+
+def test_a_base_recipe_is_checked_like_any_other():
+    with pytest.raises(OptionError) as exc:
+        recipe_from_dict({"base": "loop", "sensor": {"fov_deg": 0}}, source="r.toml")
+    assert str(exc.value) == "r.toml: [sensor]: option 'fov_deg' must be > 0, got 0.0"
+
+
+def test_dataset_generate_prints_one_line_and_exits_3_for_a_bad_recipe(tmp_path):
+    bad = write(tmp_path, "[sensor]\nmax_range = -1\n")
+    done = subprocess.run(
+        [sys.executable, "-m", "slamcmp", "dataset", "generate", str(bad), "--seed", "1",
+         "--out", str(tmp_path / "x")],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert done.returncode == 3
+    assert done.stdout == ""
+    assert done.stderr == (
+        f"slamcmp: error: {bad}: [sensor]: option 'max_range' must be > 0, got -1.0\n"
+    )
+    assert not (tmp_path / "x").exists()
+
+
+def test_odometry_table_declares_the_fields_and_defaults_of_odometry_noise():
+    names = [f.name for f in fields(OdometryNoise)]
+    assert [f.name for f in fields(OdometryOptions)] == names
+    assert OdometryOptions() == OdometryOptions(**asdict(OdometryNoise()))
+    assert asdict(OdometryOptions()) == asdict(OdometryNoise())
+    got = build_table("odometry", {"trans_per_m": 1, "floor_rot": 0.25}, "w")
+    assert type(got) is OdometryNoise
+    assert (got.trans_per_m, got.floor_rot, got.lat_per_m) == (1.0, 0.25, 0.02)
+    assert isinstance(got.trans_per_m, float)
+
+
+def test_trajectory_pairs_become_int_or_float_tuples():
+    r = recipe_from_dict({"trajectory": {"kind": "waypoints",
+                                         "points": [[0, 0], [20, 0], [20, 10], [0, 10]]}})
+    assert r.trajectory.points == ((0.0, 0.0), (20.0, 0.0), (20.0, 10.0), (0.0, 10.0))
+    assert all(isinstance(x, float) for p in r.trajectory.points for x in p)
+    assert r.trajectory.corner_radius == 3.0 and r.trajectory.route is None
+    m = recipe_from_dict({"trajectory": {"kind": "manhattan"}})
+    assert m.trajectory.route == ((0, 0), (2, 0), (2, 2), (0, 2))
+    assert (m.trajectory.block, m.trajectory.corner_radius) == (12.0, 2.0)
 
 
 def test_bad_toml_names_the_line(tmp_path):
@@ -126,8 +213,9 @@ def test_missing_recipe_file(tmp_path):
 
 
 def test_recipe_from_dict_names_its_source():
-    with pytest.raises(InputError, match=r"^<here>: dt = -1"):
+    with pytest.raises(OptionError) as exc:
         recipe_from_dict({"dt": -1}, source="<here>")
+    assert str(exc.value) == "<here>: option 'dt' must be > 0, got -1.0"
 
 
 def test_base_inherits_and_overrides():
@@ -158,12 +246,25 @@ def test_apply_overrides_sets_dotted_keys_without_mutating():
     assert r4.trajectory.kind == "circle" and r4.trajectory.width is None
 
 
-def test_apply_overrides_unknown_key_and_bad_value_are_usage_errors():
+def test_apply_overrides_unknown_key_and_bad_value_are_option_errors():
+    # the same mistakes as in a recipe file, so the same error and exit code (3)
     r = catalogue.recipe("loop")
-    with pytest.raises(UsageError, match="landmarks.cont"):
+    with pytest.raises(OptionError) as exc:
         apply_overrides(r, {"landmarks.cont": 3})
-    with pytest.raises(UsageError, match="sensor.sigma_range"):
+    msg = str(exc.value)
+    assert msg.startswith("recipe 'loop' with overrides: unknown option 'landmarks.cont'; "
+                          "options: closure.min_gap_path_m, closure.min_gap_steps, ")
+    assert msg.endswith(", trajectory.route, trajectory.width") and "landmarks.count" in msg
+    with pytest.raises(OptionError) as exc:
         apply_overrides(r, {"sensor.sigma_range": 0.0})
+    assert str(exc.value) == (
+        "recipe 'loop' with overrides: [sensor]: option 'sigma_range' must be > 0, got 0.0"
+    )
+    with pytest.raises(OptionError) as exc:
+        apply_overrides(r, {"steps": 10, "landmarks.count": 2.5})
+    assert str(exc.value) == (
+        "recipe 'loop' with overrides: [landmarks]: option 'count' must be an integer, got 2.5"
+    )
 
 
 # ------------------------------------------------------------------ catalogue

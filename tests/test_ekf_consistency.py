@@ -15,7 +15,8 @@ from test_ekf_support import circle_scenario, pose_nees, ring_landmarks
 from slamcmp import geometry as geo
 from slamcmp.datasets.types import OdometryNoise, SensorSpec
 from slamcmp.estimators.base import run_estimator
-from slamcmp.estimators.ekf_slam import EKFSLAM, FEJEKF, EKFConfig, IdealEKF
+from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
+from slamcmp.estimators.ekf_variants import FEJEKF, IdealEKF
 
 
 def _band(n_runs: int, dof: int) -> tuple[float, float]:

@@ -3,6 +3,8 @@ known exactly, consistency over seeds, association and gating."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.stats import chi2
@@ -10,21 +12,22 @@ from test_ekf_support import circle_scenario, pose_nees
 
 from slamcmp import EstimatorError
 from slamcmp.estimators import registry
-from slamcmp.estimators.base import TruthOracle, run_estimator
+from slamcmp.datasets.types import KnownMap
+from slamcmp.estimators.base import run_estimator
 from slamcmp.estimators.ekf_localization import EKFLocalization, EKFLocConfig
 from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
 
 
-def _oracle(sc):
-    return TruthOracle(sc.poses_true, {int(i): sc.landmarks_true[j]
-                                       for j, i in enumerate(sc.landmark_ids)})
+def _mapped(sc):
+    """The scenario as a localization problem: its true landmarks are the robot's known map."""
+    return dataclasses.replace(sc, known_map=KnownMap(sc.landmark_ids, sc.landmarks_true))
 
 
 @pytest.mark.parametrize("config", [EKFLocConfig(), EKFLocConfig(association="nn"),
                                     EKFLocConfig(update="stacked")])
 def test_noise_free_data_gives_the_true_trajectory(config):
     sc = circle_scenario(0, n_steps=120, noise_free=True)
-    run = run_estimator(EKFLocalization(config), sc)
+    run = run_estimator(EKFLocalization(config), _mapped(sc))
     assert run.ok, run.message
     np.testing.assert_allclose(run.online_poses, sc.poses_true, atol=1e-10)
     assert np.array_equal(run.associations, sc.observations.landmark_id)
@@ -36,10 +39,9 @@ def test_equals_ekf_slam_with_an_exactly_known_map(update):
     # robot update is then exactly the localization update
     sc = circle_scenario(3, n_steps=60)
     loc = EKFLocalization(EKFLocConfig(update=update, gate_prob=1 - 1e-12))
-    loc.attach_oracle(_oracle(sc))
-    loc.reset(sc.info())
+    loc.reset(_mapped(sc).info(), np.random.default_rng(0))
     slam = EKFSLAM(EKFConfig(update=update, gate_prob=1 - 1e-12))
-    slam.reset(sc.info())
+    slam.reset(sc.info(), np.random.default_rng(0))
     m = len(sc.landmark_ids)
     P = np.zeros((3 + 2 * m, 3 + 2 * m))
     P[:3, :3] = sc.prior_cov
@@ -62,7 +64,7 @@ def test_monte_carlo_nees_within_chi2_bounds():
     nees = []
     for seed in range(N):
         sc = circle_scenario(100 + seed, n_steps=n_steps)
-        run = run_estimator(EKFLocalization(EKFLocConfig()), sc)
+        run = run_estimator(EKFLocalization(EKFLocConfig()), _mapped(sc))
         assert run.ok
         nees.append(pose_nees(run.online_poses[1:], run.online_covs[1:], sc.poses_true[1:]))
     anees = np.mean(nees, axis=0)
@@ -72,22 +74,24 @@ def test_monte_carlo_nees_within_chi2_bounds():
 
 def test_spurious_and_outliers_are_not_used():
     sc = circle_scenario(1, n_steps=80, spurious_per_step=1)
-    run = run_estimator(EKFLocalization(EKFLocConfig()), sc)
+    run = run_estimator(EKFLocalization(EKFLocConfig()), _mapped(sc))
     assert run.ok
     spur = sc.observations.landmark_id == -1
     assert np.all(run.associations[spur] == -1)
     assert run.final.counters["spurious_ignored"] == spur.sum()
     # under nearest neighbour the clutter is gated (a uniform detection rarely falls inside the
     # 99% gate of a landmark) and real observations are found
-    nn = run_estimator(EKFLocalization(EKFLocConfig(association="nn")), sc)
+    nn = run_estimator(EKFLocalization(EKFLocConfig(association="nn")), _mapped(sc))
     real = ~spur
     assert np.mean(nn.associations[real] == sc.observations.landmark_id[real]) > 0.97
     assert np.mean(nn.associations[spur] == -1) > 0.8
 
 
-def test_needs_a_map_and_is_registered_as_oracle():
+def test_needs_a_known_map_and_is_no_oracle():
     sc = circle_scenario(0, n_steps=3)
-    with pytest.raises(EstimatorError, match="map"):
-        EKFLocalization().reset(sc.info())
+    with pytest.raises(EstimatorError, match="gives no landmark map"):
+        EKFLocalization().reset(sc.info(), np.random.default_rng(0))
     assert isinstance(registry.make("ekf-loc"), EKFLocalization)
-    assert registry.get("ekf-loc").oracle
+    spec = registry.get("ekf-loc")
+    assert not spec.oracle and spec.family == "localization"
+    assert not EKFLocalization.requires_oracle  # the map comes with the scenario, not the truth

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from oracles.ekf_dense import dense_augment, dense_predict, dense_update
 from test_ekf_support import circle_scenario, ring_landmarks
 
 from slamcmp import EstimatorError, UsageError
@@ -15,27 +16,19 @@ from slamcmp import geometry as geo
 from slamcmp.datasets.types import Observations, Scenario, ScenarioInfo, SensorSpec, Step
 from slamcmp.estimators import registry
 from slamcmp.estimators.base import TruthOracle, run_estimator
-from slamcmp.estimators.ekf_perf import (
-    dense_augment,
-    dense_predict,
-    dense_update,
-    random_state,
-)
-from slamcmp.estimators.ekf_slam import (
-    EKFSLAM,
-    FEJEKF,
-    EKFConfig,
-    IdealEKF,
-    _j1_from_displacement,
-    sym_rank_update,
-)
+from slamcmp.estimators.ekf_perf import random_state
+from slamcmp.estimators.ekf_linalg import sym_rank_update
+from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
+from slamcmp.estimators.ekf_variants import FEJEKF, IdealEKF, _j1_from_displacement
+from slamcmp.validate import OptionError
 
 SENSOR = SensorSpec(sigma_range=0.1, sigma_bearing=0.02, max_range=8.0)
 
 
 def _ekf(x, P, config=None, cls=EKFSLAM):
     ekf = cls(config or EKFConfig(gate_prob=0.999999))
-    ekf.reset(ScenarioInfo("t", 10, 1.0, x[:3].copy(), P[:3, :3].copy(), SENSOR))
+    ekf.reset(ScenarioInfo("t", 10, 1.0, x[:3].copy(), P[:3, :3].copy(), SENSOR),
+              np.random.default_rng(0))
     ekf.set_state(x, P, list(range((x.shape[0] - 3) // 2)))
     return ekf
 
@@ -255,7 +248,7 @@ def test_ekf_equals_a_linear_kalman_filter_where_they_coincide():
         landmarks_true=None,
     )
     ekf = EKFSLAM(EKFConfig(gate_prob=1 - 1e-12))
-    ekf.reset(sc.info())
+    ekf.reset(sc.info(), np.random.default_rng(0))
     # the linear KF on s = [x, l_0, l_1]
     s = np.zeros(1)
     P = np.array([[0.01]])
@@ -287,7 +280,7 @@ def test_covariance_stays_symmetric_positive_definite_over_10000_steps():
     L = ring_landmarks(5, 13.0, np.random.default_rng(0), jitter=0.5)
     sc = circle_scenario(11, n_steps=10_000, landmarks=L)
     ekf = EKFSLAM(EKFConfig())
-    ekf.reset(sc.info())
+    ekf.reset(sc.info(), np.random.default_rng(0))
     min_eig = np.inf
     for step in sc.steps():
         se = ekf.step(step)
@@ -315,7 +308,8 @@ def _step(k, u, ids, z):
 
 def test_known_association_gates_outliers_and_ignores_spurious():
     ekf = EKFSLAM(EKFConfig(gate_prob=0.99))
-    ekf.reset(ScenarioInfo("t", 3, 1.0, np.zeros(3), np.diag([1e-4, 1e-4, 1e-6]), SENSOR))
+    ekf.reset(ScenarioInfo("t", 3, 1.0, np.zeros(3), np.diag([1e-4, 1e-4, 1e-6]), SENSOR),
+              np.random.default_rng(0))
     l = np.array([4.0, 1.0])
     z1 = geo.range_bearing(geo.compose(np.zeros(3), [0.5, 0, 0]), l)
     se1 = ekf.step(_step(1, [0.5, 0, 0], [7, -1], [z1, [3.0, 0.1]]))
@@ -434,7 +428,7 @@ def test_unobservable_subspace_dimension(cls, expected):
 def test_ideal_ekf_needs_the_oracle_and_known_association():
     sc = circle_scenario(0, n_steps=5)
     with pytest.raises(EstimatorError, match="oracle"):
-        IdealEKF(EKFConfig()).reset(sc.info())
+        IdealEKF(EKFConfig()).reset(sc.info(), np.random.default_rng(0))
     with pytest.raises(UsageError, match="association"):
         IdealEKF(EKFConfig(association="nn"))
 
@@ -445,7 +439,7 @@ def test_registry_builds_the_three_variants():
     assert isinstance(ideal, IdealEKF) and ideal.requires_oracle
     assert registry.get("ekf-ideal").oracle and not registry.get("ekf-fej").oracle
     assert registry.resolved_options("ekf")["gate_prob"] == 0.99
-    with pytest.raises(UsageError, match="association"):
+    with pytest.raises(OptionError, match="option 'association' must be one of known, nn"):
         registry.make("ekf", {"association": "jcbb"})
 
 

@@ -5,20 +5,31 @@ from __future__ import annotations
 
 import dataclasses
 
+import gtsam
 import numpy as np
 import pytest
+from oracles.loop import loop_scenario
 
-from slamcmp import EstimatorError, UsageError
+from slamcmp import EstimatorError
 from slamcmp import geometry as geo
 from slamcmp.datasets.types import Observations, Scenario, SensorSpec
-from slamcmp.estimators import gtsam_smoothers as gs
 from slamcmp.estimators.base import run_estimator
-from slamcmp.estimators.gtsam_perf import loop_scenario
+from slamcmp.estimators.gtsam_batch import BatchConfig, BatchLM, solve_graph, solve_lm
+from slamcmp.estimators.gtsam_fixed_lag import FixedLagConfig, FixedLagSmoother
+from slamcmp.estimators.gtsam_graph import (
+    describe_gtsam_error,
+    observation_factor,
+    observation_noise,
+    odometry_factor,
+    pose_prior_factor,
+    values_from_arrays,
+)
+from slamcmp.estimators.gtsam_isam2 import ISAM2Smoother
 
 MAKERS = {
-    "batch": lambda: gs.BatchLM(),
-    "isam2": lambda: gs.ISAM2Smoother(),
-    "fixed-lag": lambda: gs.FixedLagSmoother(gs.FixedLagConfig(lag_s=5.0)),
+    "batch": lambda: BatchLM(),
+    "isam2": lambda: ISAM2Smoother(),
+    "fixed-lag": lambda: FixedLagSmoother(FixedLagConfig(lag_s=5.0)),
 }
 
 
@@ -83,7 +94,7 @@ def test_zero_odometry_sigma_is_not_a_hard_constraint(sc, name):
 def test_nan_prior_covariance(sc):
     P0 = sc.prior_cov.copy()
     P0[2, 2] = np.nan
-    run = run_estimator(gs.ISAM2Smoother(), dataclasses.replace(sc, prior_cov=P0))
+    run = run_estimator(ISAM2Smoother(), dataclasses.replace(sc, prior_cov=P0))
     assert run.status == "failed" and "prior: covariance has non-finite entries" in run.message
 
 
@@ -100,8 +111,8 @@ def test_degenerate_landmark_in_incremental_smoothers(sc, name):
 @pytest.mark.parametrize("compute_covariance", [True, False])
 def test_under_constrained_landmark_in_batch(sc, compute_covariance):
     """LM would return 'ok' without marginals: the observability check catches it first."""
-    cfg = gs.BatchConfig(compute_covariance=compute_covariance)
-    run = run_estimator(gs.BatchLM(cfg), _append_obs(sc, 40, 999, 0.0, 0.3))
+    cfg = BatchConfig(compute_covariance=compute_covariance)
+    run = run_estimator(BatchLM(cfg), _append_obs(sc, 40, 999, 0.0, 0.3))
     assert run.status == "failed"
     assert run.message.startswith("finish: under-constrained graph")
     assert "l999" in run.message
@@ -112,40 +123,46 @@ def test_pose_without_constraint_chain():
     Q = np.diag([0.01, 0.01, 0.001])
     u = np.array([1.0, 0.0, 0.1])
     factors = [
-        gs.pose_prior_factor(np.zeros(3), np.diag([1e-4, 1e-4, 1e-6])),
-        gs.odometry_factor(0, 1, u, Q),
-        gs.odometry_factor(2, 3, u, Q),
+        pose_prior_factor(np.zeros(3), np.diag([1e-4, 1e-4, 1e-6])),
+        odometry_factor(0, 1, u, Q),
+        odometry_factor(2, 3, u, Q),
     ]
     with pytest.raises(EstimatorError, match=r"under-constrained graph: 2 variable\(s\).*x2, x3"):
-        gs.solve_graph(factors, geo.compose_many(np.zeros(3), [u, u, u]))
+        solve_graph(factors, geo.compose_many(np.zeros(3), [u, u, u]))
 
 
 def test_lm_nan_error_is_a_failure():
     """A NaN measurement that slipped past the step checks: LM would return the initial
     values with error NaN; solve_lm reports it."""
-    noise = gs.observation_noise(0.1, 0.02)
+    noise = observation_noise(0.1, 0.02)
     factors = [
-        gs.pose_prior_factor(np.zeros(3), np.diag([1e-4, 1e-4, 1e-6])),
-        gs.observation_factor(0, 3, np.nan, 0.2, noise),
+        pose_prior_factor(np.zeros(3), np.diag([1e-4, 1e-4, 1e-6])),
+        observation_factor(0, 3, np.nan, 0.2, noise),
     ]
     with pytest.raises(EstimatorError, match="graph error at the initial values is nan"):
-        gs.solve_graph(factors, np.zeros((1, 3)), {3: np.array([2.0, 0.5])})
+        solve_graph(factors, np.zeros((1, 3)), {3: np.array([2.0, 0.5])})
 
 
 def test_lm_returning_initial_values_is_a_failure():
     """A degenerate bearing-range factor (landmark at the pose): LM makes 0 iterations and
     hands back the initial values with no complaint; solve_lm reports it."""
-    noise = gs.observation_noise(0.1, 0.02)
+    noise = observation_noise(0.1, 0.02)
     factors = [
-        gs.pose_prior_factor(np.zeros(3), np.diag([1e-4, 1e-4, 1e-6])),
-        gs.observation_factor(0, 5, 0.0, 0.3, noise),
+        pose_prior_factor(np.zeros(3), np.diag([1e-4, 1e-4, 1e-6])),
+        observation_factor(0, 5, 0.0, 0.3, noise),
     ]
     with pytest.raises(EstimatorError, match="returned the initial values"):
-        gs.solve_graph(factors, np.zeros((1, 3)), {5: np.array([0.0, 0.0])})
-    cfg = gs.BatchConfig(max_iterations=0)
-    ok = [factors[0], gs.observation_factor(0, 5, 2.0, 0.3, noise)]
+        solve_graph(factors, np.zeros((1, 3)), {5: np.array([0.0, 0.0])})
+    # a well-posed graph stopped before its first iteration (max_iterations 0 is no valid
+    # option, so GTSAM's parameters are set directly)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(factors[0])
+    graph.add(observation_factor(0, 5, 2.0, 0.3, noise))
+    params = BatchConfig().params()
+    params.setMaxIterations(0)
+    initial = values_from_arrays(np.zeros((1, 3)), [5], np.array([[1.0, 1.0]]))
     with pytest.raises(EstimatorError, match=r"returned the initial values \(0 iterations"):
-        gs.solve_graph(ok, np.zeros((1, 3)), {5: np.array([1.0, 1.0])}, cfg)
+        solve_lm(graph, initial, params)
 
 
 def test_gtsam_error_text_names_the_variable():
@@ -153,27 +170,20 @@ def test_gtsam_error_text_names_the_variable():
         "\nIndeterminate linear system detected while working near variable\n"
         "7782220156096217100 (Symbol: l12).\n\nThrown when a linear system is ill-posed."
     )
-    assert gs.describe_gtsam_error(exc).startswith("indeterminate linear system near variable l12")
-
-
-def test_bad_configuration_is_a_usage_error():
-    with pytest.raises(UsageError, match="init"):
-        gs.BatchLM(gs.BatchConfig(init="ekf"))
-    with pytest.raises(UsageError, match="lag_s"):
-        gs.FixedLagSmoother(gs.FixedLagConfig(lag_s=-1.0))
+    assert describe_gtsam_error(exc).startswith("indeterminate linear system near variable l12")
 
 
 def test_inputs_are_not_mutated(sc):
     before = (sc.odometry.copy(), sc.observations.range.copy(), sc.prior_cov.copy())
-    assert run_estimator(gs.ISAM2Smoother(), sc).ok
+    assert run_estimator(ISAM2Smoother(), sc).ok
     np.testing.assert_array_equal(sc.odometry, before[0])
     np.testing.assert_array_equal(sc.observations.range, before[1])
     np.testing.assert_array_equal(sc.prior_cov, before[2])
 
 
 def test_nan_initial_values_from_the_hook(sc):
-    est = gs.BatchLM()
-    est.reset(sc.info())
+    est = BatchLM()
+    est.reset(sc.info(), np.random.default_rng(0))
     for step in sc.steps():
         est.step(step)
     poses = est.trajectory()

@@ -15,8 +15,11 @@ import pytest
 
 from slamcmp import geometry as geo
 from slamcmp.datasets.types import Observations, Scenario, SensorSpec
-from slamcmp.estimators import gtsam_smoothers as gs
 from slamcmp.estimators.base import run_estimator
+from slamcmp.estimators.gtsam_batch import BatchLM, solve_graph
+from slamcmp.estimators.gtsam_fixed_lag import FixedLagConfig, FixedLagSmoother
+from slamcmp.estimators.gtsam_graph import odometry_factor, pose_prior_factor
+from slamcmp.estimators.gtsam_isam2 import ISAM2Smoother
 
 TH0 = 0.5  # the known, fixed heading [rad]
 S_TH = 1e-7  # heading sigma that makes it "known" [rad]
@@ -122,9 +125,9 @@ def _least_squares_last(m0, u, closure=None):
 def test_linear_chain_last_pose_equals_kalman_and_least_squares(name):
     sc = _straight_scenario(25, seed=4)
     est = {
-        "batch": gs.BatchLM(),
-        "isam2": gs.ISAM2Smoother(),
-        "fixed-lag": gs.FixedLagSmoother(gs.FixedLagConfig(lag_s=5.0)),
+        "batch": BatchLM(),
+        "isam2": ISAM2Smoother(),
+        "fixed-lag": FixedLagSmoother(FixedLagConfig(lag_s=5.0)),
     }[name]
     run = run_estimator(est, sc)
     assert run.ok, run.message
@@ -149,14 +152,14 @@ def test_linear_loop_closure_equals_kalman_and_least_squares():
     rng = np.random.default_rng(10)
     Qc = np.array([[0.05**2, 0.0], [0.0, 0.03**2]])
     z = np.array([n * 1.0, 0.0]) + rng.multivariate_normal(np.zeros(2), Qc)
-    factors = [gs.pose_prior_factor(sc.prior_mean, sc.prior_cov)]
+    factors = [pose_prior_factor(sc.prior_mean, sc.prior_cov)]
     factors += [
-        gs.odometry_factor(k - 1, k, sc.odometry[k - 1], sc.odometry_cov[k - 1])
+        odometry_factor(k - 1, k, sc.odometry[k - 1], sc.odometry_cov[k - 1])
         for k in range(1, n + 1)
     ]
-    factors.append(gs.odometry_factor(0, n, np.array([z[0], z[1], 0.0]), _block3(Qc, S_TH)))
+    factors.append(odometry_factor(0, n, np.array([z[0], z[1], 0.0]), _block3(Qc, S_TH)))
     initial = geo.compose_many(sc.prior_mean, sc.odometry)
-    est = gs.solve_graph(factors, initial)
+    est = solve_graph(factors, initial)
     m_kf, P_kf = _kalman_last(sc.prior_mean[:2], sc.odometry, (z, Qc))
     m_ls, P_ls = _least_squares_last(sc.prior_mean[:2], sc.odometry, (z, Qc))
     np.testing.assert_allclose(m_kf, m_ls, atol=1e-10)
@@ -174,9 +177,9 @@ def test_world_frame_covariance_matches_sampling():
     prior_cov = np.array([[0.02, 0.004, 0.001], [0.004, 0.01, -0.002], [0.001, -0.002, 0.003]])
     u_true = np.array([[1.0, 0.1, 0.4], [0.8, -0.2, 0.7], [1.2, 0.0, -0.3]])
     Q = np.diag([0.05**2, 0.03**2, 0.02**2])
-    factors = [gs.pose_prior_factor(prior_mean, prior_cov)]
-    factors += [gs.odometry_factor(k, k + 1, u_true[k], Q) for k in range(3)]
-    est = gs.solve_graph(factors, geo.compose_many(prior_mean, u_true))
+    factors = [pose_prior_factor(prior_mean, prior_cov)]
+    factors += [odometry_factor(k, k + 1, u_true[k], Q) for k in range(3)]
+    est = solve_graph(factors, geo.compose_many(prior_mean, u_true))
     rng = np.random.default_rng(123)
     n_samples = 20000
     x0 = rng.multivariate_normal(prior_mean, prior_cov, size=n_samples)

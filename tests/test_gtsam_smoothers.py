@@ -8,16 +8,21 @@ import math
 
 import numpy as np
 import pytest
+from oracles.loop import loop_scenario
 
+from slamcmp import EstimatorError
 from slamcmp import geometry as geo
 from slamcmp.datasets.types import Observations, Scenario
-from slamcmp.estimators import gtsam_smoothers as gs
 from slamcmp.estimators import registry
 from slamcmp.estimators.base import run_estimator
-from slamcmp.estimators.gtsam_perf import loop_scenario
+from slamcmp.estimators.gtsam_batch import BatchConfig, BatchLM
+from slamcmp.estimators.gtsam_fixed_lag import FixedLagConfig, FixedLagSmoother
+from slamcmp.estimators.gtsam_graph import key_name
+from slamcmp.estimators.gtsam_isam2 import ISAM2Config, ISAM2Smoother
 
-TIGHT_LM = gs.BatchConfig(relative_error_tol=1e-14, absolute_error_tol=1e-14)
-EXACT_ISAM2 = gs.ISAM2Config(
+RNG = np.random.default_rng(0)  # the smoothers are deterministic: reset's generator is unused
+TIGHT_LM = BatchConfig(relative_error_tol=1e-14, absolute_error_tol=1e-14)
+EXACT_ISAM2 = ISAM2Config(
     relinearize_threshold=0.0, wildfire_threshold=0.0, step_updates=3, final_updates=10
 )
 
@@ -29,7 +34,7 @@ def loop() -> Scenario:
 
 @pytest.fixture(scope="module")
 def batch_run(loop):
-    run = run_estimator(gs.BatchLM(TIGHT_LM), loop)
+    run = run_estimator(BatchLM(TIGHT_LM), loop)
     assert run.ok, run.message
     return run
 
@@ -75,11 +80,9 @@ def _chi2_numpy(sc: Scenario, poses, ids, lms) -> float:
     """Chi-square of the final estimate computed from the measurements with slamcmp.geometry
     (independently of GTSAM): prior, odometry and bearing-range residuals, Mahalanobis."""
     lm = {int(j): lms[r] for r, j in enumerate(ids)}
-    e0 = geo.pose_error(sc.prior_mean, poses[0])
     P0b = geo.world_to_body_cov(sc.prior_mean, sc.prior_cov)
     r0 = geo.compose(geo.inverse(sc.prior_mean), poses[0])  # body-frame deviation from prior
     chi2 = float(r0 @ np.linalg.solve(P0b, r0))
-    assert np.allclose(np.abs(e0[:2]), np.abs(e0[:2]))
     for k in range(1, sc.n_steps + 1):
         r = geo.between(sc.odometry[k - 1], geo.between(poses[k - 1], poses[k]))
         chi2 += float(r @ np.linalg.solve(sc.odometry_cov[k - 1], r))
@@ -100,12 +103,45 @@ def test_chi2_counter_matches_independent_computation(loop, batch_run):
     chi2 = _chi2_numpy(loop, f.poses, f.landmark_ids, f.landmarks)
     # GTSAM's Pose2 Local (Logmap) and our composite relationship agree to second order
     assert f.counters["chi2"] == pytest.approx(chi2, rel=1e-3)
+    # the prior is the only absolute information (the map is unknown: gauge freedom), so at
+    # the optimum pose 0 sits on the prior mean and the prior term of chi2 is zero
+    np.testing.assert_allclose(geo.pose_error(loop.prior_mean, f.poses[0]), 0.0, atol=1e-10)
     # and the fit is statistically sane: chi2 / dof near 1
     assert 0.8 < f.counters["chi2"] / f.counters["chi2_dof"] < 1.2
 
 
+def test_solution_and_chi2_do_not_depend_on_the_world_frame(loop):
+    """The same data in a world frame moved by T, with an anisotropic prior (so the prior's
+    world -> body conversion matters, which the loop's zero heading and round prior hide): the
+    batch solution moves by T, its world-frame marginals rotate with T (A P A^T), the
+    chi-square stays and the independent computation agrees."""
+    base = dataclasses.replace(loop, prior_cov=np.diag([4e-4, 1e-4, 1e-6]))
+    T = np.array([3.0, -1.0, 0.7])
+    A = geo.perturbation_jacobian(T)  # d(T (+) p)/dp = blockdiag(R(0.7), 1)
+    moved = dataclasses.replace(
+        base,
+        prior_mean=geo.compose(T, base.prior_mean),
+        prior_cov=A @ base.prior_cov @ A.T,
+        poses_true=np.array([geo.compose(T, p) for p in base.poses_true]),
+        landmarks_true=base.landmarks_true @ A[:2, :2].T + T[:2],
+    )
+    b, f = (run_estimator(BatchLM(TIGHT_LM), sc).final for sc in (base, moved))
+    expected = np.array([geo.compose(T, p) for p in b.poses])
+    np.testing.assert_allclose(f.poses[:, :2], expected[:, :2], atol=1e-6)
+    np.testing.assert_allclose(geo.wrap_angle(f.poses[:, 2] - expected[:, 2]), 0.0, atol=1e-8)
+    np.testing.assert_allclose(f.landmarks, b.landmarks @ A[:2, :2].T + T[:2], atol=1e-6)
+    assert f.counters["chi2"] == pytest.approx(b.counters["chi2"], rel=1e-8)
+    scale = np.abs(b.pose_covs).max()
+    np.testing.assert_allclose(f.pose_covs, A @ b.pose_covs @ A.T, rtol=0, atol=1e-6 * scale)
+    R = A[:2, :2]
+    np.testing.assert_allclose(f.landmark_covs, R @ b.landmark_covs @ R.T, atol=1e-6 * scale)
+    for sc, est in ((base, b), (moved, f)):
+        chi2 = _chi2_numpy(sc, est.poses, est.landmark_ids, est.landmarks)
+        assert est.counters["chi2"] == pytest.approx(chi2, rel=1e-3)
+
+
 def test_isam2_final_matches_batch(loop, batch_run):
-    run = run_estimator(gs.ISAM2Smoother(EXACT_ISAM2), loop)
+    run = run_estimator(ISAM2Smoother(EXACT_ISAM2), loop)
     assert run.ok, run.message
     b, f = batch_run.final, run.final
     np.testing.assert_array_equal(f.landmark_ids, b.landmark_ids)
@@ -116,15 +152,15 @@ def test_isam2_final_matches_batch(loop, batch_run):
     np.testing.assert_allclose(f.landmark_covs, b.landmark_covs, atol=1e-6 * scale)
     assert f.counters["chi2"] == pytest.approx(b.counters["chi2"], rel=1e-9)
     # the default (relinearisation threshold 0.01) is close too, not identical
-    d = run_estimator(gs.ISAM2Smoother(), loop).final
+    d = run_estimator(ISAM2Smoother(), loop).final
     assert np.abs(d.poses - b.poses).max() < 0.01
 
 
 @pytest.mark.parametrize("k", [30, 90, 130])
 def test_isam2_online_matches_truncated_batch(loop, k):
-    run = run_estimator(gs.ISAM2Smoother(EXACT_ISAM2), loop)
+    run = run_estimator(ISAM2Smoother(EXACT_ISAM2), loop)
     assert run.ok, run.message
-    cut = run_estimator(gs.BatchLM(TIGHT_LM), _truncate(loop, k))
+    cut = run_estimator(BatchLM(TIGHT_LM), _truncate(loop, k))
     assert cut.ok, cut.message
     np.testing.assert_allclose(run.online_poses[k], cut.final.poses[k], atol=1e-5)
     np.testing.assert_allclose(
@@ -134,7 +170,7 @@ def test_isam2_online_matches_truncated_batch(loop, k):
 
 def test_fixed_lag_keeps_every_landmark_through_the_loop():
     sc = loop_scenario(260, seed=3, n_landmarks=40, steps_per_lap=100)
-    est = gs.FixedLagSmoother(gs.FixedLagConfig(lag_s=5.0))
+    est = FixedLagSmoother(FixedLagConfig(lag_s=5.0))
     run = run_estimator(est, sc)
     assert run.ok, run.message
     o = sc.observations
@@ -145,7 +181,7 @@ def test_fixed_lag_keeps_every_landmark_through_the_loop():
     assert f.counters["n_landmarks"] == len(observed)
     # every landmark is still a variable of the smoother at the end; only 6 poses remain
     stamps = est.smoother.timestamps()
-    lm_keys = [key for key in stamps if gs.key_name(key).startswith("l")]
+    lm_keys = [key for key in stamps if key_name(key).startswith("l")]
     assert len(lm_keys) == len(observed)
     assert est.window() == list(range(255, 261))
     assert f.counters["window_poses"] == 6
@@ -163,8 +199,8 @@ def test_fixed_lag_keeps_every_landmark_through_the_loop():
 
 
 def test_fixed_lag_equals_isam2_online_when_lag_exceeds_run(loop):
-    a = run_estimator(gs.FixedLagSmoother(gs.FixedLagConfig(lag_s=1e6)), loop)
-    b = run_estimator(gs.ISAM2Smoother(gs.ISAM2Config(final_updates=0)), loop)
+    a = run_estimator(FixedLagSmoother(FixedLagConfig(lag_s=1e6)), loop)
+    b = run_estimator(ISAM2Smoother(ISAM2Config(final_updates=0)), loop)
     assert a.ok and b.ok
     np.testing.assert_allclose(a.online_poses, b.online_poses, atol=1e-9)
     np.testing.assert_allclose(a.online_covs[1:], b.online_covs[1:], atol=1e-9)
@@ -172,9 +208,9 @@ def test_fixed_lag_equals_isam2_online_when_lag_exceeds_run(loop):
 
 
 def test_online_records(loop):
-    batch = run_estimator(gs.BatchLM(), _truncate(loop, 20))
+    batch = run_estimator(BatchLM(), _truncate(loop, 20))
     assert not batch.has_online and np.all(np.isnan(batch.online_poses[1:]))
-    nocov = run_estimator(gs.ISAM2Smoother(gs.ISAM2Config(compute_covariance=False)), loop)
+    nocov = run_estimator(ISAM2Smoother(ISAM2Config(compute_covariance=False)), loop)
     assert nocov.has_online and np.all(np.isfinite(nocov.online_poses))
     assert np.all(np.isnan(nocov.online_covs[1:]))
     assert nocov.final.pose_covs is not None  # final marginals are still computed
@@ -184,13 +220,13 @@ def test_online_records(loop):
 
 def test_batch_initialisation_hooks(loop, batch_run):
     b = batch_run.final
-    run = run_estimator(gs.BatchLM(dataclasses.replace(TIGHT_LM, init="isam2")), loop)
+    run = run_estimator(BatchLM(dataclasses.replace(TIGHT_LM, init="isam2")), loop)
     assert run.ok, run.message
     np.testing.assert_allclose(run.final.poses, b.poses, atol=1e-6)
     assert run.final.counters["iterations"] < b.counters["iterations"]
     # arrays from another estimator as initial values
-    est = gs.BatchLM(TIGHT_LM)
-    est.reset(loop.info())
+    est = BatchLM(TIGHT_LM)
+    est.reset(loop.info(), RNG)
     for step in loop.steps():
         est.step(step)
     perturbed = b.poses + 0.01
@@ -198,15 +234,15 @@ def test_batch_initialisation_hooks(loop, batch_run):
     final = est.finish()
     assert final.counters["initial_error"] > b.counters["final_error"]
     np.testing.assert_allclose(final.poses, b.poses, atol=1e-6)
-    with pytest.raises(gs.EstimatorError, match="initial poses"):
+    with pytest.raises(EstimatorError, match="initial poses"):
         est.set_initial(b.poses[:-1], b.landmark_ids, b.landmarks)
 
 
 def test_registry_builds_the_smoothers():
     est = registry.make("isam2", {"compute_covariance": False, "relinearize_threshold": 0.1})
-    assert isinstance(est, gs.ISAM2Smoother) and est.config.compute_covariance is False
-    assert isinstance(registry.make("fixed-lag", {"lag_s": 3}), gs.FixedLagSmoother)
-    assert isinstance(registry.make("batch", {"init": "isam2"}), gs.BatchLM)
+    assert isinstance(est, ISAM2Smoother) and est.config.compute_covariance is False
+    assert isinstance(registry.make("fixed-lag", {"lag_s": 3}), FixedLagSmoother)
+    assert isinstance(registry.make("batch", {"init": "isam2"}), BatchLM)
     assert math.isclose(registry.make_config("fixed-lag", {"lag_s": 3}).lag_s, 3.0)
 
 
@@ -215,14 +251,14 @@ def test_fixed_lag_final_pose_is_its_last_estimate_inside_the_window():
     is the smoother's estimate of it after update j + 5 (and differs from its online one)."""
     sc = loop_scenario(60, seed=5, n_landmarks=80)
     # wildfire 0: every update back-substitutes fully, so smoothing moves old poses
-    cfg = gs.FixedLagConfig(lag_s=5.0, wildfire_threshold=0.0)
-    full = run_estimator(gs.FixedLagSmoother(cfg), sc)
+    cfg = FixedLagConfig(lag_s=5.0, wildfire_threshold=0.0)
+    full = run_estimator(FixedLagSmoother(cfg), sc)
     assert full.ok, full.message
     counts = np.bincount(sc.observations.step, minlength=61)
     j = 10 + int(np.argmax(counts[10:50]))  # a pose that sees many landmarks, seen again later
     assert counts[j] >= 3
-    est = gs.FixedLagSmoother(cfg)
-    est.reset(sc.info())
+    est = FixedLagSmoother(cfg)
+    est.reset(sc.info(), RNG)
     for step in sc.steps():
         est.step(step)
         if step.k == j + 5:

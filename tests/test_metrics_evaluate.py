@@ -13,7 +13,6 @@ import math
 import numpy as np
 import pytest
 
-from slamcmp import UsageError
 from slamcmp.datasets.types import (
     ClosureEvent,
     Observations,
@@ -352,11 +351,14 @@ def test_unknown_association_counts():
 
 
 def test_metric_options_are_validated():
-    with pytest.raises(UsageError, match="ate_alignment"):
+    from slamcmp.validate import OptionError
+
+    with pytest.raises(OptionError, match="option 'ate_alignment' must be one of none, se2, "
+                                          "got 'sim3'"):
         MetricOptions(ate_alignment="sim3")
-    with pytest.raises(UsageError, match="rpe_delta_steps"):
+    with pytest.raises(OptionError, match="option 'rpe_delta_steps' must be >= 1, got 0"):
         MetricOptions(rpe_delta_steps=0)
-    with pytest.raises(UsageError, match="alpha"):
+    with pytest.raises(OptionError, match="option 'alpha' must be < 1, got 1.5"):
         MetricOptions(alpha=1.5)
 
 
@@ -421,10 +423,9 @@ def test_closure_table_known_values():
     summ = closure_summary(tab)
     assert summ["loop_err_drop_ratio"] == (1.0, "1")
     assert summ["loop_n_closures"] == (1.0, "count")
-    assert (
-        closure_summary(tab.iloc[:0])["loop_nees_jump"][0]
-        != closure_summary(tab)["loop_nees_jump"][0]
-    )  # NaN for an empty table
+    empty = closure_summary(tab.iloc[:0])
+    assert math.isnan(empty["loop_nees_jump"][0]) and empty["loop_nees_jump"][1] == "1"
+    assert empty["loop_n_closures"] == (0.0, "count")
 
 
 def test_driver_records_revisions_for_closure_steps():

@@ -52,7 +52,8 @@ def test_python_dash_m_and_version() -> None:
 def test_package_data_is_installed() -> None:
     from importlib import resources
 
-    assert (resources.files("slamcmp") / "thresholds.toml").is_file()
+    assert (resources.files("slamcmp") / "baselines" / "rules.toml").is_file()
+    assert (resources.files("slamcmp") / "baselines" / "quick.json").is_file()
     assert any(p.name.endswith(".toml") for p in (resources.files("slamcmp") / "suites").iterdir())
     assert (resources.files("slamcmp.reports") / "templates").is_dir()
 

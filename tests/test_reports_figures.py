@@ -7,7 +7,7 @@ import pytest
 from scipy.stats import chi2
 
 from slamcmp.reports import figures as F
-from slamcmp.reports.html import _windowed_time
+from slamcmp.reports.timing import windowed_time
 
 
 def _ax():
@@ -51,7 +51,7 @@ def test_log_scale_only_when_the_bulk_spans_decades(values, log):
 
 def test_windowed_time_median_and_p95():
     A = np.vstack([np.arange(1.0, 101.0), np.arange(1.0, 101.0) + 1000.0])  # 2 seeds
-    med, p95, w = _windowed_time(A)
+    med, p95, w = windowed_time(A)
     assert w == 5  # 100 // 25 = 4 -> odd 5
     # step 50 (index 49): samples 48..52 of both seeds
     win = np.r_[np.arange(48.0, 53.0), np.arange(48.0, 53.0) + 1000.0]
@@ -60,7 +60,7 @@ def test_windowed_time_median_and_p95():
     # at the ends the window is cut (NaN padding), not wrapped
     assert med[0] == pytest.approx(np.median(np.r_[1.0, 2.0, 3.0, 1001.0, 1002.0, 1003.0]))
     A[1] = np.nan  # a failed seed
-    med, _, _ = _windowed_time(A)
+    med, _, _ = windowed_time(A)
     assert med[49] == pytest.approx(50.0)
 
 

@@ -38,9 +38,9 @@ def test_plan_seeds_every_estimator_with_the_same_data(tiny_suite: Path) -> None
     trials = runner.plan_trials(suite)
     assert len(trials) == 3 * 2
     assert len({t["id"] for t in trials}) == len(trials)
-    a = runner._load_scenario(trials[0])  # seed 0, ekf
-    b = runner._load_scenario(trials[1])  # seed 0, isam2
-    c = runner._load_scenario(trials[2])  # seed 1, ekf
+    a = runner.load_scenario(trials[0])  # seed 0, ekf
+    b = runner.load_scenario(trials[1])  # seed 0, isam2
+    c = runner.load_scenario(trials[2])  # seed 1, ekf
     assert np.array_equal(a.odometry, b.odometry)
     assert not np.array_equal(a.odometry, c.odometry)
 
@@ -201,8 +201,8 @@ def test_resume_refuses_another_configuration(
         (
             "seeds = 1\n[[scenario]]\nname='x'\nsource='loop'\n[[estimator]]\nname='ekf'\n"
             "options={bogus=1}\n",
-            "bogus",
-            2,
+            "estimator[0] ekf: unknown option 'bogus'",
+            3,
         ),
         ("seeds = [\n", "invalid TOML", 3),
         (
@@ -220,8 +220,8 @@ def test_resume_refuses_another_configuration(
         (
             "seeds = 1\n[[scenario]]\nname='x'\nsource='loop'\n[[estimator]]\nname='ekf'\n"
             "options = { association = 'bogus' }\n",
-            "association",
-            2,
+            "option 'association' must be one of known, nn, got 'bogus'",
+            3,
         ),
     ],
 )
@@ -251,7 +251,7 @@ class _Exploding:
     def __init__(self, config: object) -> None:
         self.k = 0
 
-    def reset(self, info: object) -> None:
+    def reset(self, info: object, rng: object) -> None:
         self.k = 0
 
     def step(self, step: object):  # noqa: ANN201
@@ -265,10 +265,11 @@ class _Exploding:
     def trajectory(self) -> np.ndarray:
         return np.zeros((self.k + 1, 3))
 
+    def finish(self) -> object:  # never reached
+        raise AssertionError("finish after a failed step")
 
-def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(
-    tiny_suite: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+
+def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(tmp_path: Path) -> None:
     import dataclasses
 
     from slamcmp.estimators import registry
@@ -277,21 +278,16 @@ def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(
     class Cfg:
         pass
 
-    mod = sys.modules[__name__]
-    monkeypatch.setattr(mod, "ExplodingConfig", Cfg, raising=False)
-    monkeypatch.setattr(mod, "Exploding", _Exploding, raising=False)
-    spec = registry.EstimatorSpec(
-        "exploding", "test", "filter", __name__, "Exploding", "ExplodingConfig", ("online",)
-    )
-    monkeypatch.setitem(registry.SPECS, "exploding", spec)
     suite = tmp_path / "s.toml"
     suite.write_text(
         "seeds = 2\n[[scenario]]\nname='t'\nsource='loop'\noverrides={steps=40}\n"
         + "[[estimator]]\nname='exploding'\n[[estimator]]\nname='ekf'\n"
     )
-    res = runner.run_suite(
-        suite, executor="serial", out=tmp_path / "run", report=False, progress="none"
-    )
+    with registry.registered("exploding", _Exploding, summary="test", family="filter",
+                             config=Cfg, phases=("online",)):
+        res = runner.run_suite(
+            suite, executor="serial", out=tmp_path / "run", report=False, progress="none"
+        )
     assert res.n_trials == 4 and res.n_failed == 2
     fails = pd.read_csv(tmp_path / "run" / "failures.csv")
     assert set(fails.estimator) == {"exploding"}
@@ -302,25 +298,54 @@ def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(
     assert len(ekf) >= 2 and np.isfinite(ekf.value.astype(float)).all()
 
 
-def test_list_commands(capsys: pytest.CaptureFixture[str]) -> None:
-    for what, needle in (("suites", "quick"), ("scenarios", "loop"), ("estimators", "isam2")):
-        assert main(["list", what]) == 0
-        assert needle in capsys.readouterr().out
+def _listing(capsys: pytest.CaptureFixture[str], what: str) -> dict[str, str]:
+    assert main(["list", what]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    return {ln.split()[0]: ln.split(None, 1)[1] for ln in lines}
 
 
-def test_help_is_complete(capsys: pytest.CaptureFixture[str]) -> None:
+def test_list_commands_list_exactly_what_exists(capsys: pytest.CaptureFixture[str]) -> None:
+    from slamcmp.datasets import catalogue
+    from slamcmp.estimators import registry
+
+    suites = _listing(capsys, "suites")
+    assert list(suites) == config.suite_names()
+    assert suites["quick"] == config.load_suite("quick").summary
+    scen = _listing(capsys, "scenarios")
+    assert list(scen) == catalogue.names() and scen["loop"] == catalogue.purpose("loop")
+    ests = _listing(capsys, "estimators")
+    assert list(ests) == registry.names()
+    assert ests["isam2"] == f"[smoother] {registry.get('isam2').summary}"
+    assert ests["ekf-ideal"] == f"[filter, oracle] {registry.get('ekf-ideal').summary}"
+
+
+def test_listing_suites_does_not_import_gtsam() -> None:
+    code = ("import sys\nfrom slamcmp.cli import main\nmain(['list', 'suites'])\n"
+            "sys.exit(3 if 'gtsam' in sys.modules else 0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[0].startswith("consistency")
+
+
+def test_help_lists_every_command(capsys: pytest.CaptureFixture[str]) -> None:
+    import argparse
+
+    from slamcmp.cli import build_parser
+
     with pytest.raises(SystemExit) as exc:
         main(["--help"])
     assert exc.value.code == 0
-    text = capsys.readouterr().out
-    for cmd in ("run", "check", "report", "list", "dataset", "export", "perf"):
-        assert cmd in text
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps the lines
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(sub.choices) == {"run", "check", "report", "list", "dataset", "export", "perf"}
+    for name, action in zip(sub.choices, sub._choices_actions, strict=False):
+        assert name in text and action.help and action.help in text
 
 
-def test_quick_suite_passes_its_thresholds(
+def test_quick_suite_passes_its_baseline(
     quick_run: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """The CI gate: the default suite, checked against the packaged thresholds."""
+    """The CI gate: the default suite, checked against its packaged baseline."""
     assert main(["check", str(quick_run)]) == 0
     out = capsys.readouterr().out
     assert "check PASSED" in out
@@ -328,15 +353,15 @@ def test_quick_suite_passes_its_thresholds(
     # the report, rebuilt after the check, shows the real check.json
     assert main(["report", str(quick_run)]) == 0
     html = (quick_run / "report" / "index.html").read_text()
-    from slamcmp import checks
+    import json
 
-    n = len(checks.load_thresholds(None, "quick")[0])
+    n = len(json.loads((quick_run / "check.json").read_text())["results"])
     assert "<code>slamcmp check</code>\npassed:" in html and f"Passed ({n})" in html
 
 
 def test_a_deliberately_broken_estimator_fails_the_check(tmp_path: Path, quick_run: Path) -> None:
     """The EKF told that its range and bearing sigmas are half what they are: the consistency
-    thresholds (ANEES, NIS) must catch it, not merely a missing metric."""
+    rules (ANEES, NIS) must catch it, not merely a missing metric."""
     from slamcmp import checks
 
     suite = config.load_suite("quick")
@@ -349,9 +374,15 @@ def test_a_deliberately_broken_estimator_fails_the_check(tmp_path: Path, quick_r
     )
     out = tmp_path / "broken"
     runner.run_suite(broken, jobs=2, out=out, report=False, progress="none")
-    outcome = checks.check(out)
-    assert not outcome.passed
-    failed = {(r.estimator, r.metric) for r in outcome.results if r.status == "fail"}
+    from slamcmp import UsageError
+    from slamcmp.baseline import load_baseline, packaged_path
+    from slamcmp.rules import load_rules
+
+    with pytest.raises(UsageError, match="does not match the baseline"):
+        checks.check(out)  # other options than the baseline's: refused as a whole
+    results = checks.evaluate_rules(store.load_metrics(out), load_baseline(packaged_path("quick")),
+                                    load_rules(), suite="quick", alpha=0.05)
+    failed = {(r.estimator, r.metric) for r in results if r.status == "fail"}
     assert ("ekf", "nis_per_dof") in failed
     assert ("ekf", "anees_pose_mean") in failed or ("ekf", "anees_pose_frac_inside") in failed
     # the same estimator, honest, passes its own thresholds in the full quick run
@@ -403,7 +434,7 @@ def test_data_without_truth_is_compared_with_the_converged_batch() -> None:
 
     def trial(tid: str, kind: str, chi2: float, ok: bool = True) -> NS:
         final = NS(counters={"chi2": chi2})
-        meta = {"estimator_kind": kind}
+        meta = {"estimator_kind": kind, "no_truth_reference": kind == "batch"}
         return NS(id=tid, meta=meta, ok=ok, scenario="vp", seed=0, run=NS(final=final))
 
     trials = [
@@ -412,7 +443,7 @@ def test_data_without_truth_is_compared_with_the_converged_batch() -> None:
         trial("c", "isam2", 1.0),  # not a batch solution, whatever its chi-square
         trial("d", "batch", 1.0, ok=False),  # failed
     ]
-    refs = runner._batch_references(trials)  # type: ignore[arg-type]
+    refs = runner.no_truth_references(trials)  # type: ignore[arg-type]
     assert refs[("vp", 0)].id == "b"
 
 

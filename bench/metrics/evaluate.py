@@ -43,14 +43,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from slamcmp import InputError, UsageError
+from slamcmp import InputError
 from slamcmp.datasets.types import Scenario
 from slamcmp.estimators.base import EstimatorRun
 from slamcmp.geometry import wrap_angle
 from slamcmp.metrics import consistency as cons
 from slamcmp.metrics import trajectory as traj
+from slamcmp.metrics.localization import localization_rows
 from slamcmp.metrics.loop_closure import closure_summary, closure_table
 from slamcmp.metrics.timing import cost_rows
+from slamcmp.validate import enforce, option
 
 
 @dataclass(frozen=True)
@@ -63,41 +65,25 @@ class MetricOptions:
     start pose (True) or consecutive non-overlapping pairs (False, evo's default);
     rpe_rel_tol: accepted relative mismatch of the distance for delta_m pairs (evo's
     rel_delta_tol). closure_window: steps before / after a closure. alpha: the chi-square
-    tests' level (two-sided, 1 - alpha coverage).
+    tests' level (two-sided, 1 - alpha coverage). converge_pos_m, converge_head_deg,
+    converge_hold_steps, converge_within_steps: the convergence rule of localization runs
+    (:mod:`slamcmp.metrics.localization`).
     """
 
-    ate_alignment: str = "none"
-    rpe_delta_steps: int | None = 10
-    rpe_delta_m: float | None = 5.0
+    ate_alignment: str = option("none", choices=traj.ALIGNMENTS)
+    rpe_delta_steps: int | None = option(10, ge=1)
+    rpe_delta_m: float | None = option(5.0, gt=0.0)
     rpe_all_pairs: bool = True
-    rpe_rel_tol: float = 0.1
-    closure_window: int = 10
-    alpha: float = 0.05
+    rpe_rel_tol: float = option(0.1, ge=0.0)
+    closure_window: int = option(10, ge=1)
+    alpha: float = option(0.05, gt=0.0, lt=1.0)
+    converge_pos_m: float = option(0.5, gt=0.0)
+    converge_head_deg: float = option(10.0, gt=0.0)
+    converge_hold_steps: int = option(10, ge=1)
+    converge_within_steps: int = option(50, ge=1)
 
     def __post_init__(self) -> None:
-        if self.ate_alignment not in traj.ALIGNMENTS:
-            raise UsageError(
-                f"metric option ate_alignment must be one of {traj.ALIGNMENTS}, "
-                f"got {self.ate_alignment!r}"
-            )
-        if self.rpe_delta_steps is not None and (
-            int(self.rpe_delta_steps) != self.rpe_delta_steps or self.rpe_delta_steps < 1
-        ):
-            raise UsageError(
-                f"metric option rpe_delta_steps must be a positive integer, "
-                f"got {self.rpe_delta_steps}"
-            )
-        if self.rpe_delta_m is not None and not self.rpe_delta_m > 0:
-            raise UsageError(f"metric option rpe_delta_m must be > 0, got {self.rpe_delta_m}")
-        if not self.rpe_rel_tol >= 0:
-            raise UsageError(f"metric option rpe_rel_tol must be >= 0, got {self.rpe_rel_tol}")
-        if int(self.closure_window) != self.closure_window or self.closure_window < 1:
-            raise UsageError(
-                f"metric option closure_window must be a positive integer, "
-                f"got {self.closure_window}"
-            )
-        if not 0.0 < self.alpha < 1.0:
-            raise UsageError(f"metric option alpha must lie in (0, 1), got {self.alpha}")
+        enforce(self)
 
 
 _Rows = cons.MetricRows  # one trial's tidy rows (the cross-seed ones use the same builder)
@@ -179,7 +165,7 @@ def _nees_rows(
 
 
 def _label_map(run: EstimatorRun, scenario: Scenario) -> tuple[dict[int, int] | None, dict]:
-    a = np.asarray(run.associations, dtype=np.int64)
+    a = np.asarray(run.final_associations, dtype=np.int64)
     if a.size == 0 or not (a >= 0).any():
         return None, {}
     labels, counts = np.unique(a[a >= 0], return_counts=True)
@@ -192,7 +178,9 @@ def _map_rows(out: _Rows, scenario: Scenario, run: EstimatorRun, alpha: float) -
     out.add("landmarks_estimated", len(fin.landmark_ids), "count", "final")
     label_map, support = _label_map(run, scenario)
     if label_map is not None:
-        sc = traj.association_scores(run.associations, scenario.observations.landmark_id, label_map)
+        sc = traj.association_scores(
+            run.final_associations, scenario.observations.landmark_id, label_map
+        )
         out.add("assoc_precision", sc.precision, "1", "final")
         out.add("assoc_recall", sc.recall, "1", "final")
     if scenario.landmarks_true is None:
@@ -279,6 +267,8 @@ def evaluate(
         for metric, (value, unit) in closure_summary(table).items():
             out.add(metric, value, unit, "online")
     out.add("gated_observations", run.n_gated, "count", "online")
+    if scenario.known_map is not None:  # a localization problem
+        localization_rows(out, scenario, run, opt)
     for metric, value, unit, phase in cost_rows(run.step_time_s, run.finish_time_s):
         out.add(metric, value, unit, phase)
     return out.rows
@@ -404,8 +394,8 @@ def difference_rows(
         out.add("diff_head_rmse_rad", dh, "rad", ph)
     dm, nm = nan, 0
     if ok and run.final.landmark_ids.size and reference_run.final.landmark_ids.size:
-        a = np.asarray(run.associations, dtype=np.int64)
-        b = np.asarray(reference_run.associations, dtype=np.int64)
+        a = np.asarray(run.final_associations, dtype=np.int64)
+        b = np.asarray(reference_run.final_associations, dtype=np.int64)
         label_map = None
         if a.shape == b.shape and (a >= 0).any() and (b >= 0).any():
             both = (a >= 0) & (b >= 0)

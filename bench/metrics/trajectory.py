@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from slamcmp import InputError
+from slamcmp import InputError, geometry
 from slamcmp.geometry import wrap_angle
 
 Array = NDArray[np.float64]
@@ -177,12 +177,11 @@ def ate(estimate: ArrayLike, truth: ArrayLike, *, alignment: str = "none") -> AT
 
 
 def path_length(poses: ArrayLike) -> Array:
-    """Distance travelled up to each pose: s_0 = 0, s_k = s_{k-1} + ||p_k - p_{k-1}||, (N,)."""
-    p = _poses(poses, "poses")
-    if p.shape[0] == 0:
-        return np.zeros(0)
-    step = np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))
-    return np.concatenate([[0.0], np.cumsum(step)])
+    """Distance travelled up to each pose: s_0 = 0, s_k = s_{k-1} + ||p_k - p_{k-1}||, (N,).
+
+    :func:`slamcmp.geometry.path_length` on poses checked to be (N, 3) (InputError if not).
+    """
+    return geometry.path_length(_poses(poses, "poses"))
 
 
 def rpe_pairs(

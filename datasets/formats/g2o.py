@@ -12,7 +12,7 @@ Lines (one element each, whitespace-separated, angles in radians)::
                                                 gtsam 4.3's readG2o stops at a FIX line)
 
 What we write (docs/formats.md): VERTEX_SE2 of every pose is dead reckoning from the prior
-mean (g2o vertices are initial estimates; the ground truth goes to comment lines); point
+mean (g2o vertices are initial estimates; the ground truth goes to extension lines); point
 vertices get ids N+1+landmark_id and the position from their first observation. A range-bearing
 observation z = [r, b] becomes the body-frame point p = [r cos b, r sin b] with the information
 inv(G R G^T), G = dp/dz = [[cos b, -r sin b], [sin b, r cos b]]: a FIRST-ORDER conversion (a
@@ -42,22 +42,22 @@ from pathlib import Path
 import numpy as np
 
 from slamcmp import InputError
-from slamcmp.datasets.formats._graphfile import (
-    GraphFile,
-    Line,
-    Measurement,
-    OdometryEdge,
-    assemble,
-    check_pd,
+from slamcmp.datasets.formats.assembly import GraphFile, assemble, cross_check_g2o_observations
+from slamcmp.datasets.formats.codec import (
     check_writable,
-    cross_check_g2o_observations,
     ext,
     extension_lines,
     finish_extension,
+    parse_extension,
+)
+from slamcmp.datasets.formats.lines import (
+    Line,
+    Measurement,
+    OdometryEdge,
+    check_pd,
     fnum,
     fnums,
     from_upper_triangle,
-    parse_extension,
     read_lines,
     read_odometry_edge,
     read_vertex,

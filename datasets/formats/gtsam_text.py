@@ -42,20 +42,21 @@ from pathlib import Path
 import numpy as np
 
 from slamcmp import InputError
-from slamcmp.datasets.formats._graphfile import (
-    GraphFile,
-    Line,
-    Measurement,
-    angle_in_range,
-    assemble,
-    check_pd,
+from slamcmp.datasets.formats.assembly import GraphFile, assemble
+from slamcmp.datasets.formats.codec import (
     check_writable,
     ext,
     extension_lines,
     finish_extension,
+    parse_extension,
+)
+from slamcmp.datasets.formats.lines import (
+    Line,
+    Measurement,
+    angle_in_range,
+    check_pd,
     fnum,
     fnums,
-    parse_extension,
     read_lines,
     read_odometry_edge,
     read_vertex,

@@ -1,0 +1,253 @@
+"""A whole suite: plan its trials, check everything before any work, run them, resume.
+
+Because every trial's data depends only on (root seed, seed index), its estimator's random
+stream only on (root seed, seed index, estimator label), and the trial file is the unit of
+work, a run killed at any moment and resumed with ``--resume`` gives the same ``metrics.csv``
+as an uninterrupted run (timings aside), and so do serial, process-pool and Dask execution.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from slamcmp import SlamcmpError, UsageError, store
+from slamcmp.config import Suite, check_estimators, load_suite, select
+from slamcmp.runner import provenance
+from slamcmp.runner.aggregate import finalize
+from slamcmp.runner.executors import Progress, make_executor
+from slamcmp.runner.trial import run_trial
+
+
+@dataclass(frozen=True)
+class RunResult:
+    run_dir: Path
+    n_trials: int
+    n_run: int
+    n_failed: int
+    elapsed_s: float
+    report_path: Path | None
+    n_crashed: int = 0
+
+    def summary_line(self) -> str:
+        skipped = self.n_trials - self.n_run
+        extra = f", {skipped} already done" if skipped else ""
+        crashed = ""
+        if self.n_crashed:
+            crashed = f", {self.n_crashed} crashed (see {self.run_dir}/crashes)"
+        return (
+            f"{self.n_trials} trials ({self.n_run} run{extra}, {self.n_failed} failed{crashed}) "
+            f"in {self.elapsed_s:.1f} s -> {self.run_dir}"
+        )
+
+
+def plan_trials(suite: Suite) -> list[dict[str, Any]]:
+    """Every trial of the suite as plain data, in a fixed order (scenario, seed, estimator)."""
+    trials = []
+    for sc in suite.scenarios:
+        for seed in range(suite.seeds):
+            for est in suite.estimators:
+                trials.append(
+                    {
+                        "id": store.trial_id(sc.name, est.name, seed),
+                        "scenario": dataclasses.asdict(sc),
+                        "estimator": est.to_dict(),
+                        "root_seed": suite.root_seed,
+                        "seed": seed,
+                        "metrics": dict(suite.metrics),
+                    }
+                )
+    return trials
+
+
+def check_scenarios(suite: Suite) -> dict[str, Any]:
+    """Fail early (before any work) on a bad scenario source or override; return what the
+    manifest records of each scenario (the resolved recipe of a simulated one, so that
+    --resume notices a recipe file edited between two sessions)."""
+    from slamcmp.datasets import catalogue
+
+    return {
+        sc.name: catalogue.describe_source(sc.source, sc.overrides, scenario=sc.name)
+        for sc in suite.scenarios
+    }
+
+
+def available(suite: Suite) -> tuple[Suite, list[dict[str, str]]]:
+    """The suite without the scenarios whose recorded data is missing, and what was skipped."""
+    from slamcmp.datasets import catalogue
+
+    keep, skipped = [], []
+    for sc in suite.scenarios:
+        reason = catalogue.source_missing(sc.source)
+        if reason is None:
+            keep.append(sc)
+        else:
+            skipped.append({"scenario": sc.name, "reason": reason})
+    return dataclasses.replace(suite, scenarios=tuple(keep)), skipped
+
+
+def _check_resumable(run_dir: Path, config: dict[str, Any], versions: dict[str, str]) -> None:
+    if not (run_dir / "manifest.json").exists():
+        raise UsageError(f"{run_dir} is not a run directory (no manifest.json); cannot resume")
+    old = store.load_manifest(run_dir)
+    if old.get("config") != config:
+        before = old.get("config") or {}
+        keys = sorted(k for k in set(before) | set(config) if before.get(k) != config.get(k))
+        raise UsageError(
+            f"{run_dir} holds a run of a different configuration ({', '.join(keys)} differ); "
+            "use --force to start again"
+        )
+    changed = sorted(
+        k for k in provenance.RESUME_PACKAGES
+        if (old.get("versions") or {}).get(k) != versions.get(k)
+    )
+    if changed:
+        raise UsageError(
+            f"{run_dir} was started with other versions of {', '.join(changed)}; "
+            "a resumed run would mix them: use --force to start again"
+        )
+
+
+def _prepare_dir(run_dir: Path, *, resume: bool, force: bool, config: dict[str, Any],
+                 versions: dict[str, str]) -> None:
+    """Check what is at ``run_dir`` against --resume / --force (nothing is written here)."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UsageError(f"--out {run_dir}: exists and is not a folder")
+    if run_dir.exists() and any(run_dir.iterdir()):
+        if force:
+            if not (run_dir / "manifest.json").exists() and not (run_dir / "trials").exists():
+                raise UsageError(f"{run_dir} exists and is not a run directory; not deleting it")
+        elif resume:
+            _check_resumable(run_dir, config, versions)
+        else:
+            raise UsageError(
+                f"{run_dir} already exists: add --resume to finish it or --force to replace it"
+            )
+    elif resume and not run_dir.exists():
+        raise UsageError(f"{run_dir} does not exist: nothing to resume")
+
+
+def run_suite(
+    suite: str | Path | Suite = "quick",
+    *,
+    scenarios: list[str] | None = None,
+    estimators: list[str] | None = None,
+    seeds: int | None = None,
+    jobs: int = 1,
+    out: Path | None = None,
+    resume: bool = False,
+    force: bool = False,
+    executor: str = "process",
+    scheduler: str | None = None,
+    report: bool = True,
+    progress: str = "auto",
+) -> RunResult:
+    """Run a suite (see the module docstring) and return where everything went."""
+    t_start = time.perf_counter()
+    s = suite if isinstance(suite, Suite) else load_suite(suite)
+    s = select(s, scenarios=scenarios, estimators=estimators, seeds=seeds)
+    check_estimators(s)
+    recipes = check_scenarios(s)
+    s, skipped = available(s)
+    for item in skipped:
+        print(f"slamcmp: skipping scenario {item['scenario']}: {item['reason']}", file=sys.stderr)
+    if not s.scenarios:
+        raise UsageError("nothing to run: every scenario of the suite was skipped")
+    run_dir = Path(out) if out is not None else Path("results") / s.name
+    config = s.to_dict()
+    config["recipes"] = {sc.name: recipes[sc.name] for sc in s.scenarios}
+    config = store.as_json_data(config)  # as the manifest has it
+    versions = provenance.versions()
+    trials = plan_trials(s)
+    manifest_path = run_dir / "manifest.json"
+    _prepare_dir(run_dir, resume=resume, force=force, config=config, versions=versions)
+    done = set() if force else store.finished_ids(run_dir)
+    todo = [t for t in trials if t["id"] not in done]
+    serial = executor == "serial" or (executor == "process" and jobs == 1)
+    # Start the executor before anything is written: a failed start leaves no run directory.
+    ex, close = (None, None) if serial or not todo else make_executor(executor, jobs, scheduler)
+
+    try:
+        if force and run_dir.exists():
+            shutil.rmtree(run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        started = provenance.now()
+        if manifest_path.exists():
+            started = store.load_manifest(run_dir).get("started", started)
+        manifest = {
+            "schema": store.SCHEMA_VERSION,
+            "suite": s.name,
+            "suite_file": s.path,
+            "summary": s.summary,
+            "config": config,
+            "root_seed": s.root_seed,
+            "versions": versions,
+            "git_commit": provenance.git_commit(),
+            "machine": provenance.machine(),
+            "command": " ".join(["slamcmp", *sys.argv[1:]]) if sys.argv else "slamcmp",
+            "jobs": jobs,
+            "executor": executor,
+            "started": started,
+            "finished": None,
+            "trials": [t["id"] for t in trials],
+            "skipped": skipped,
+        }
+        store.write_json(manifest_path, manifest)
+        _execute(todo, run_dir, ex, progress)
+    finally:
+        if close is not None:
+            close()
+
+    _, n_failed, n_crashed = finalize(run_dir)
+    manifest["finished"] = provenance.now()
+    store.write_json(manifest_path, manifest)
+    report_path = None
+    if report:
+        from slamcmp.reports.html import build_report
+
+        report_path = build_report(run_dir)
+    return RunResult(
+        run_dir, len(trials), len(todo), n_failed, time.perf_counter() - t_start, report_path,
+        n_crashed,
+    )
+
+
+def _execute(todo: list[dict[str, Any]], run_dir: Path, ex: cf.Executor | None,
+             progress: str = "auto") -> None:
+    """Run the planned trials (in this process when ``ex`` is None: Ctrl-C stops at once)."""
+    bar = Progress(len(todo), progress)
+
+    def crashed(tid: str, exc: Exception) -> dict[str, Any]:
+        """A trial that raised outside the estimator (a bug, or a worker killed by the OS)."""
+        message = f"trial crashed: {type(exc).__name__}: {exc}"
+        store.atomic_write_text(run_dir / "crashes" / f"{tid}.txt", message + "\n")
+        return {"id": tid, "status": "failed", "wall_s": 0.0, "message": message}
+
+    try:
+        if ex is None:
+            for t in todo:
+                try:
+                    summary = run_trial(t, str(run_dir))
+                except SlamcmpError:
+                    raise
+                except Exception as exc:
+                    summary = crashed(t["id"], exc)
+                bar.update(summary)
+        else:
+            futures = {ex.submit(run_trial, t, str(run_dir)): t["id"] for t in todo}
+            for fut in cf.as_completed(futures):
+                try:
+                    summary = fut.result()
+                except SlamcmpError:
+                    raise
+                except Exception as exc:
+                    summary = crashed(futures[fut], exc)
+                bar.update(summary)
+    finally:
+        bar.close()

@@ -1,0 +1,206 @@
+"""Localization problems on simulated data: the known map, the global prior, the kidnapping.
+
+A recipe with a ``[localization]`` table is a localization problem: the robot is given the
+landmark map (``Scenario.known_map`` = the true landmark ids and positions) and one of three
+problems is posed:
+
+* ``track``   the start is known: the prior is the recipe's ``[prior]`` around the true start.
+* ``global``  the prior says "anywhere in the map": uniform over the map's extent (the bounding
+              box of the landmarks grown by ``margin`` metres) and over every heading.
+* ``kidnap``  a known start (as ``track``), but at step ``kidnap_step`` the true robot is carried
+              elsewhere while the odometry reports ordinary motion: from pose k on, the true
+              trajectory is the one it would have driven, rotated by ``kidnap_turn_deg`` about
+              the map centre and shifted by ``kidnap_shift`` metres (a rigid motion of the rest
+              of the path, so every body-frame increment after the jump is unchanged).
+
+The recipe table (every key optional)::
+
+    [localization]
+    problem = "kidnap"       # track | global | kidnap
+    margin = 1.0             # m, the map extent around the landmarks (global prior, grid)
+    kidnap_step = 120        # step of the jump (kidnap only)
+    kidnap_turn_deg = 180.0  # rotation of the rest of the path about the map centre
+    kidnap_shift = [0.0, 0.0]  # m, then this world-frame shift
+
+The uniform global prior travels through ``ScenarioInfo`` as its two moments: mean = the box
+centre (heading 0), covariance diag(w^2/12, h^2/12, pi^2/3). :func:`uniform_prior_box` is the one
+rule that reads it back: a prior whose heading standard deviation reaches that of a uniform
+heading (pi / sqrt(3)) means "uniform over the box mean +- sqrt(3) sigma and every heading".
+
+Randomness and data: :func:`simulate_localization` draws exactly as
+:func:`slamcmp.datasets.simulate.simulate` (``rng.spawn(3)``: landmarks, odometry noise, sensor);
+a ``track`` or ``global`` scenario has the same odometry and observations as the recipe simulated
+without the table, and a kidnapped one the same landmarks and odometry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from slamcmp import InputError, validate
+from slamcmp import geometry as geo
+from slamcmp.datasets.recipe_tables import check_finite, error
+from slamcmp.datasets.types import FloatArray, KnownMap, Scenario
+from slamcmp.validate import OptionError, enforce, invalid, option
+
+PROBLEMS = ("track", "global", "kidnap")
+#: Standard deviation of a heading uniform on (-pi, pi].
+UNIFORM_HEADING_SIGMA = math.pi / math.sqrt(3.0)
+
+
+@dataclass(frozen=True)
+class LocalizationSpec:
+    """The ``[localization]`` table: problem (track | global | kidnap), margin [m] of the map
+    extent, kidnap_step (1..N), kidnap_turn_deg [deg] about the map centre, kidnap_shift (2,)
+    [m] world frame."""
+
+    problem: str = option("track", choices=PROBLEMS)
+    margin: float = option(1.0, ge=0.0)
+    kidnap_step: int = option(100, ge=1)
+    kidnap_turn_deg: float = option(180.0, ge=-360.0, le=360.0)
+    kidnap_shift: tuple[float, float] = option((0.0, 0.0))
+
+    def check(self) -> None:
+        check_finite(self)
+        if len(self.kidnap_shift) != 2 or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            for v in self.kidnap_shift
+        ):
+            raise invalid("kidnap_shift", list(self.kidnap_shift), "must be [dx, dy] in metres")
+
+    def __post_init__(self) -> None:
+        enforce(self)
+
+
+def localization_from_dict(d: Any, source: str, steps: int) -> LocalizationSpec:
+    """Validate a ``[localization]`` table (OptionError naming ``source``, the option and the
+    value); kidnap_step must be a step of the recipe (1..``steps``), and the kidnap options
+    belong to problem "kidnap" only."""
+    if not isinstance(d, dict):
+        raise OptionError(f"{source}: must be a table, got {d!r}")
+    spec = validate.build(LocalizationSpec, d, source)
+    if spec.kidnap_step > steps:
+        raise error(source, "kidnap_step", spec.kidnap_step, f"must be <= steps {steps}")
+    extra = [k for k in d if k.startswith("kidnap")]
+    if spec.problem != "kidnap" and extra:
+        raise error(source, extra[0], d[extra[0]], "is only for problem 'kidnap'")
+    return replace(spec, kidnap_shift=(float(spec.kidnap_shift[0]),
+                                       float(spec.kidnap_shift[1])))
+
+
+def localization_to_dict(spec: LocalizationSpec) -> dict[str, Any]:
+    """The table as plain data (``localization_from_dict`` of it gives ``spec`` back); the
+    kidnap options only for problem "kidnap"."""
+    out: dict[str, Any] = {"problem": spec.problem, "margin": spec.margin}
+    if spec.problem == "kidnap":
+        out.update(kidnap_step=spec.kidnap_step, kidnap_turn_deg=spec.kidnap_turn_deg,
+                   kidnap_shift=list(spec.kidnap_shift))
+    return out
+
+
+def map_extent(positions: FloatArray, margin: float) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) [m]: the landmarks' bounding box grown by ``margin``."""
+    lo = np.min(positions, axis=0) - margin
+    hi = np.max(positions, axis=0) + margin
+    return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+
+
+def uniform_prior(box: tuple[float, float, float, float]) -> tuple[FloatArray, FloatArray]:
+    """Mean (3,) and covariance (3x3) of the uniform distribution over ``box`` and every
+    heading: mean = box centre with heading 0, cov = diag(w^2/12, h^2/12, pi^2/3)."""
+    xmin, xmax, ymin, ymax = box
+    mean = np.array([(xmin + xmax) / 2.0, (ymin + ymax) / 2.0, 0.0])
+    cov = np.diag([(xmax - xmin) ** 2 / 12.0, (ymax - ymin) ** 2 / 12.0,
+                   UNIFORM_HEADING_SIGMA**2])
+    return mean, cov
+
+
+def uniform_prior_box(
+    prior_mean: FloatArray, prior_cov: FloatArray
+) -> tuple[float, float, float, float] | None:
+    """The box (xmin, xmax, ymin, ymax) when the prior means "uniform over a box and every
+    heading" (heading sigma >= 0.999 pi / sqrt(3)), else None (a Gaussian prior)."""
+    P = np.asarray(prior_cov, dtype=np.float64)
+    if math.sqrt(max(P[2, 2], 0.0)) < 0.999 * UNIFORM_HEADING_SIGMA:
+        return None
+    m = np.asarray(prior_mean, dtype=np.float64)
+    hx, hy = math.sqrt(3.0 * P[0, 0]), math.sqrt(3.0 * P[1, 1])
+    return float(m[0] - hx), float(m[0] + hx), float(m[1] - hy), float(m[1] + hy)
+
+
+def kidnapped(poses: FloatArray, spec: LocalizationSpec, centre: FloatArray) -> FloatArray:
+    """The true poses (N+1, 3) with poses k >= kidnap_step carried away: rotated by
+    kidnap_turn_deg about ``centre`` (2,), then shifted by kidnap_shift. A new array."""
+    out = np.array(poses, dtype=np.float64, copy=True)
+    k = spec.kidnap_step
+    a = math.radians(spec.kidnap_turn_deg)
+    c, s = math.cos(a), math.sin(a)
+    R = np.array([[c, -s], [s, c]])
+    rest = out[k:]
+    xy = (rest[:, :2] - centre) @ R.T + centre + np.asarray(spec.kidnap_shift)
+    out[k:, :2] = xy
+    out[k:, 2] = geo.wrap_angle(rest[:, 2] + a)
+    return out
+
+
+def kidnap_distance(poses_true: FloatArray, kidnap_step: int) -> float:
+    """How far [m] the robot was carried at ``kidnap_step`` beyond the step's ordinary motion
+    (the true step k-1 -> k against the one before)."""
+    a, b = poses_true[kidnap_step - 1], poses_true[kidnap_step]
+    return float(math.hypot(b[0] - a[0], b[1] - a[1]))
+
+
+def simulate_localization(
+    recipe: Any, spec: LocalizationSpec, rng: np.random.Generator, *, seed: int | None = None
+) -> Scenario:
+    """Simulate ``recipe`` (a :class:`~slamcmp.datasets.recipe.Recipe`) as the localization
+    problem ``spec`` (module docstring): ground truth, odometry and observations as
+    :func:`~slamcmp.datasets.simulate.simulate` draws them, the known map, the prior."""
+    from slamcmp.datasets import simulate as sim
+    from slamcmp.datasets import trajectories
+    from slamcmp.datasets.recipe import recipe_to_dict
+    from slamcmp.datasets.types import LandmarkEvent
+
+    lm_rng, odo_rng, obs_rng = rng.spawn(3)
+    track = recipe.trajectory.track()
+    u_true = trajectories.increments(track, recipe.speed * recipe.dt, recipe.steps)
+    driven = geo.compose_many(track.start, u_true)
+    L = sim.place_landmarks(recipe.landmarks, track, driven, lm_rng, recipe.sensor.max_range)
+    if L.shape[0] == 0:
+        raise InputError(f"recipe {recipe.name!r}: a localization problem needs landmarks")
+    ids = np.arange(L.shape[0], dtype=np.int64)
+    events = tuple(LandmarkEvent(e.step, e.landmark_id, e.to) for e in recipe.landmark_events)
+    box = map_extent(L, spec.margin)
+    centre = np.array([(box[0] + box[1]) / 2.0, (box[2] + box[3]) / 2.0])
+    poses = kidnapped(driven, spec, centre) if spec.problem == "kidnap" else driven
+    odometry, odometry_cov = sim.noisy_odometry(u_true, recipe.odometry, odo_rng)
+    sensor = recipe.sensor.spec()
+    obs = sim.observe(poses, L, events, sensor, obs_rng)
+    if spec.problem == "global":
+        prior_mean, prior_cov = uniform_prior(box)
+    else:
+        p = recipe.prior
+        prior_mean = poses[0].copy()
+        prior_cov = np.diag([p.sigma_xy**2, p.sigma_xy**2, p.sigma_theta**2])
+    table = recipe_to_dict(recipe)
+    table["localization"] = localization_to_dict(spec)  # also when ``spec`` is given apart
+    return Scenario(
+        name=recipe.name, seed=seed, dt=recipe.dt, prior_mean=prior_mean, prior_cov=prior_cov,
+        odometry=odometry, odometry_cov=odometry_cov, observations=obs, sensor=sensor,
+        odometry_noise=recipe.odometry, poses_true=poses, landmark_ids=ids, landmarks_true=L,
+        closures=sim.closure_events(obs, poses, recipe.closure), landmark_events=events,
+        recipe=table, source="simulated", known_map=KnownMap(ids.copy(), L.copy()),
+    )
+
+
+def problem_of(scenario: Scenario) -> LocalizationSpec | None:
+    """The localization problem a scenario was simulated for (from its recipe table), or None
+    for a SLAM scenario."""
+    table = scenario.recipe.get("localization") if scenario.recipe else None
+    if not table:
+        return None
+    return localization_from_dict(table, f"scenario {scenario.name!r}", scenario.n_steps)

@@ -1,0 +1,257 @@
+"""Batch Levenberg-Marquardt over the whole factor graph at the end (full smoothing, offline),
+and :func:`solve_graph` for graphs assembled by hand from the factor helpers.
+
+Levenberg-Marquardt reports no failure on an under-constrained graph and returns the initial
+values with error NaN on NaN input: :func:`solve_lm` checks observability before the solve
+(:func:`~slamcmp.estimators.gtsam_graph.check_constrained`) and finiteness and progress after.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from slamcmp import EstimatorError
+from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
+from slamcmp.estimators.base import Estimate, StepEstimate
+from slamcmp.estimators.gtsam_graph import (
+    GraphBuilder,
+    check_constrained,
+    describe_gtsam_error,
+    values_from_arrays,
+)
+from slamcmp.estimators.gtsam_results import (
+    final_estimate,
+    landmarks_from,
+    marginals,
+    poses_from,
+    solved_marginal_cov,
+)
+from slamcmp.estimators.registry import register
+from slamcmp.validate import enforce, invalid, option
+
+
+@dataclass(frozen=True)
+class BatchConfig:
+    """Options of :class:`BatchLM`.
+
+    max_iterations (>= 1), relative_error_tol (>= 0), absolute_error_tol (>= 0): LM's stopping
+    rules (GTSAM's); lambda_initial (> 0, at most lambda_upper_bound), lambda_factor (> 1),
+    lambda_upper_bound: its damping schedule; init: "odometry" (dead reckoning with landmarks
+    from their first observation) or "isam2" (an internal iSAM2 pass over the same steps,
+    without covariances, gives the initial values); compute_covariance: marginal covariances of
+    every pose and landmark at finish (Marginals).
+    """
+
+    max_iterations: int = option(100, ge=1)
+    relative_error_tol: float = option(1e-10, ge=0.0)
+    absolute_error_tol: float = option(1e-10, ge=0.0)
+    lambda_initial: float = option(1e-5, gt=0.0)
+    lambda_factor: float = option(10.0, gt=1.0)
+    lambda_upper_bound: float = option(1e5, gt=0.0)
+    init: str = option("odometry", choices=("odometry", "isam2"))
+    compute_covariance: bool = option(True)
+
+    def __post_init__(self) -> None:
+        enforce(self)  # the declared constraints and check(), also when built directly
+
+    def check(self) -> None:
+        if self.lambda_initial > self.lambda_upper_bound:
+            raise invalid(
+                "lambda_initial",
+                self.lambda_initial,
+                f"must not exceed lambda_upper_bound ({self.lambda_upper_bound:g})",
+            )
+
+    def params(self) -> gtsam.LevenbergMarquardtParams:
+        p = gtsam.LevenbergMarquardtParams()
+        p.setMaxIterations(int(self.max_iterations))
+        p.setRelativeErrorTol(float(self.relative_error_tol))
+        p.setAbsoluteErrorTol(float(self.absolute_error_tol))
+        p.setlambdaInitial(float(self.lambda_initial))
+        p.setlambdaFactor(float(self.lambda_factor))
+        p.setlambdaUpperBound(float(self.lambda_upper_bound))
+        return p
+
+
+@dataclass(frozen=True)
+class LMResult:
+    values: gtsam.Values
+    iterations: int
+    initial_error: float
+    final_error: float
+
+
+def solve_lm(
+    graph: gtsam.NonlinearFactorGraph,
+    initial: gtsam.Values,
+    params: gtsam.LevenbergMarquardtParams,
+    where: str = "finish",
+) -> LMResult:
+    """Levenberg-Marquardt with the failure checks LM itself does not make.
+
+    Before: :func:`check_constrained`. After: the error must be finite (LM returns the initial
+    values with error NaN on NaN input) and LM must have moved unless the initial values were
+    already at the tolerance (it returns them untouched, 0 iterations, when no step decreases
+    the error, e.g. on a degenerate bearing-range factor).
+    """
+    check_constrained(graph, initial, where)
+    e0 = graph.error(initial)
+    if not math.isfinite(e0):
+        raise EstimatorError(f"{where}: graph error at the initial values is {e0!r}")
+    try:
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
+        result = opt.optimize()
+    except RuntimeError as exc:
+        raise EstimatorError(
+            f"{where}: Levenberg-Marquardt failed: {describe_gtsam_error(exc)}"
+        ) from exc
+    e1 = graph.error(result)
+    it = int(opt.iterations())
+    if not math.isfinite(e1):
+        raise EstimatorError(f"{where}: Levenberg-Marquardt returned error {e1!r}")
+    if it == 0 and e0 > params.getAbsoluteErrorTol():
+        raise EstimatorError(
+            f"{where}: Levenberg-Marquardt returned the initial values (0 iterations, "
+            f"error {e0:.6g}); the linear system is probably degenerate"
+        )
+    return LMResult(result, it, float(e0), float(e1))
+
+
+
+def solve_graph(
+    factors: Iterable,
+    initial_poses: FloatArray,
+    initial_landmarks: dict[int, FloatArray] | None = None,
+    config: BatchConfig | None = None,
+) -> Estimate:
+    """Batch-solve a graph assembled by hand from the factor helpers of
+    :mod:`~slamcmp.estimators.gtsam_graph` (``pose_prior_factor``, ``odometry_factor``,
+    ``observation_factor``), e.g. a pose graph with a loop-closure odometry factor, with the
+    same checks as :class:`BatchLM`.
+
+    initial_poses (N+1, 3) for X(0..N); initial_landmarks: id -> (2,). Returns an Estimate in
+    the world frame (marginals when ``config.compute_covariance``); counters iterations, chi2.
+    """
+    config = config or BatchConfig()
+    graph = gtsam.NonlinearFactorGraph()
+    for f in factors:
+        graph.add(f)
+    lm = initial_landmarks or {}
+    ids = sorted(int(j) for j in lm)
+    values = values_from_arrays(initial_poses, ids, np.array([lm[j] for j in ids]))
+    res = solve_lm(graph, values, config.params())
+    n = np.asarray(initial_poses).reshape(-1, 3).shape[0] - 1
+    poses = poses_from(res.values, n, "finish")
+    lms = landmarks_from(res.values, ids, "finish")
+    pc = lc = None
+    if config.compute_covariance:
+        pc, lc = marginals(solved_marginal_cov(graph, res.values), poses, ids, "finish")
+    return Estimate(
+        poses=poses,
+        pose_covs=pc,
+        landmark_ids=np.asarray(ids, dtype=np.int64),
+        landmarks=lms,
+        landmark_covs=lc,
+        counters={"iterations": float(res.iterations), "chi2": 2.0 * res.final_error},
+    )
+
+
+@register(
+    "batch",
+    summary="GTSAM Levenberg-Marquardt over the whole graph at the end (no online estimate)",
+    family="smoother",
+    config=BatchConfig,
+    phases=("final",),
+    no_truth_reference=True,
+)
+class BatchLM:
+    """Batch Levenberg-Marquardt over the whole graph at finish (full smoothing, offline).
+
+    ``step`` only builds factors: its StepEstimate has pose=None and pose_cov=None (there is
+    no online estimate). ``trajectory()`` is the current initial guess (dead reckoning), so the
+    runner measures no revisions for batch. ``finish`` solves, then (``compute_covariance``)
+    computes the marginal of every pose and landmark with ``gtsam.Marginals``.
+
+    Initial values: ``config.init`` ("odometry" or "isam2"), or arrays handed to
+    :meth:`set_initial` (e.g. another estimator's final estimate) before ``finish``.
+    Deterministic: the generator given to :meth:`reset` is not used. On data without ground
+    truth, the batch run with the lowest final chi-square is the reference
+    (``no_truth_reference``).
+    """
+
+    def __init__(self, config: BatchConfig | None = None) -> None:
+        self.config = config or BatchConfig()
+        self._given: gtsam.Values | None = None
+
+    def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
+        self.info = info
+        self.rng = rng  # handed to the inner iSAM2 of init = "isam2"; neither draws from it
+        self.builder = GraphBuilder(info)
+        _, v = self.builder.start()
+        self.values = v
+        self.dead_reckoning: list[FloatArray] = [np.asarray(info.prior_mean, dtype=np.float64)]
+        self.steps: list[Step] = []
+        self._given = None
+
+    def step(self, step: Step) -> StepEstimate:
+        sf = self.builder.add_step(step, self.dead_reckoning[-1])
+        self.values.insert(sf.values)
+        self.dead_reckoning.append(sf.pose_guess)
+        if self.config.init == "isam2":
+            self.steps.append(step)
+        return self.builder.step_estimate(step.k, sf, None, None)
+
+    def trajectory(self) -> FloatArray:
+        return np.array(self.dead_reckoning)
+
+    def set_initial(
+        self, poses: FloatArray, landmark_ids: Iterable[int], landmarks: FloatArray
+    ) -> None:
+        """Initial values for the solve: poses (k+1, 3) and landmarks (M, 2) by id, covering
+        every variable fed so far (call after the last step, before finish)."""
+        ids = [int(j) for j in landmark_ids]
+        P = np.asarray(poses, dtype=np.float64)
+        if P.shape != (self.builder.k + 1, 3):
+            raise EstimatorError(
+                f"batch: initial poses must be ({self.builder.k + 1}, 3), got {P.shape}"
+            )
+        if sorted(ids) != sorted(self.builder.landmarks):
+            raise EstimatorError("batch: initial landmark ids differ from the observed ones")
+        self._given = values_from_arrays(P, ids, landmarks)
+
+    def _initial_values(self) -> gtsam.Values:
+        if self._given is not None:
+            return self._given
+        if self.config.init == "isam2":
+            # imported here, not at the top: "batch" registers before "isam2" (listing order)
+            from slamcmp.estimators.gtsam_isam2 import ISAM2Config, ISAM2Smoother
+
+            inner = ISAM2Smoother(ISAM2Config(compute_covariance=False))
+            inner.reset(self.info, self.rng)
+            for s in self.steps:
+                inner.step(s)
+            return inner.best_values()
+        return self.values
+
+    def finish(self) -> Estimate:
+        self.builder.check_landmarks_observable("finish")
+        initial = self._initial_values()
+        res = solve_lm(self.builder.graph, initial, self.config.params())
+        marginal_cov = None
+        if self.config.compute_covariance:
+            marginal_cov = solved_marginal_cov(self.builder.graph, res.values)
+        counters = {
+            "iterations": float(res.iterations),
+            "initial_error": res.initial_error,
+            "final_error": res.final_error,
+            "converged": float(res.iterations < self.config.max_iterations),
+        }
+        return final_estimate(self.builder, res.values, marginal_cov, counters)
+
+
+__all__ = ["BatchConfig", "BatchLM", "LMResult", "solve_graph", "solve_lm"]

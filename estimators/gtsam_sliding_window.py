@@ -1,0 +1,343 @@
+"""Our own fixed-lag smoother, assembled from GTSAM building blocks: a sliding window of the last
+poses plus every landmark, re-optimised each step, with the poses that leave marginalised into
+a linear prior (the Schur complement, :mod:`slamcmp.estimators.gtsam_marginal`).
+
+Why it exists: GTSAM's IncrementalFixedLagSmoother (``fixed-lag``) jumps by metres on a few
+seeds of the consistency study, and the benchmark's verdict on fixed-lag smoothing should not
+be a verdict on one library class (docs/estimators.md, "Why GTSAM's fixed-lag smoother jumps").
+
+One step k (the lecture's order: predict, update, then forget):
+
+1. add the new factors (odometry X(k-1) -> X(k), the observations made at k) and values
+   (X(k) = X(k-1) (+) u_k, new landmarks by the inverse observation model);
+2. optimise the window (every window pose, every landmark, the factors among them and the linear
+   prior) by Gauss-Newton, warm-started from the previous solution, at most ``max_iterations``
+   iterations (fewer once a step is below ``delta_tol``);
+3. the online estimate of X(k) and, with ``compute_covariance``, its marginal (world frame);
+4. poses that leave the window (t_j < t_k - lag_s, GTSAM's rule; or beyond the last
+   ``window_poses``) are marginalised: the factors attached to them and the part of the linear
+   prior that touches them are linearised and the poses eliminated; what remains on their
+   separator (the next pose and the landmarks they saw) becomes the new linear prior, a
+   ``LinearContainerFactor`` that keeps its linearisation point.
+
+The linearisation point of the prior (``marginal_linearization``):
+
+* ``"first-estimate"`` (default, as OKVIS and VINS-Mono): the leaving factors are linearised at
+  the current estimate; the prior keeps that point for ever, and later steps only shift its
+  right-hand side by the tangent offset from it (the Jacobians stay fixed);
+* ``"fej"``: variables that are already in the prior stay, in every later marginalisation, at
+  the point where they first entered it (first-estimate Jacobians for the separator, after
+  Dong-Si & Mourikis 2011): all marginal information about one variable then comes from ONE
+  linearisation point, so the prior cannot gain information along a direction in which the
+  points disagree. Its price is a linearisation that can be far from the current estimate after
+  a large correction.
+
+Final estimate (as ``fixed-lag``): a pose that left the window keeps the last estimate and
+covariance it had inside; window poses and every landmark come from the final window.
+Deterministic: the generator given to :meth:`reset` is not used.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L, X
+
+from slamcmp import EstimatorError
+from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
+from slamcmp.estimators.base import Estimate, StepEstimate
+from slamcmp.estimators.gtsam_graph import (
+    GraphBuilder,
+    check_sigma,
+    describe_gtsam_error,
+    pose_to_numpy,
+)
+from slamcmp.estimators.gtsam_marginal import factor_keys, key_dim, marginalize
+from slamcmp.estimators.gtsam_results import landmarks_from, world_pose_cov
+from slamcmp.estimators.registry import register
+from slamcmp.validate import enforce, invalid, option
+
+LINEARIZATIONS = ("first-estimate", "fej")
+
+
+@dataclass(frozen=True)
+class SlidingWindowConfig:
+    """Options of :class:`SlidingWindowSmoother`.
+
+    lag_s: the window in seconds, finite and > 0 (poses with t_j < t_k - lag_s leave, as in
+    ``fixed-lag``); window_poses: when > 0, the window is the last ``window_poses`` poses
+    instead (lag_s is then ignored); marginal_linearization: "first-estimate" | "fej" (see the
+    module docstring); max_iterations (>= 1): Gauss-Newton iterations per step at most;
+    delta_tol (>= 0): the iterations stop once the largest component of a Gauss-Newton step is
+    below it (tangent units, m / rad; as iSAM2's relinearize_threshold, the covariances then
+    come from the last linearisation, at most delta_tol from the estimate; 0 = always
+    ``max_iterations``); compute_covariance: the marginal of the latest pose every step (and of
+    poses leaving the window).
+    """
+
+    lag_s: float = option(10.0, gt=0.0)
+    window_poses: int = option(0, ge=0)
+    marginal_linearization: str = option("first-estimate", choices=LINEARIZATIONS)
+    max_iterations: int = option(5, ge=1)
+    delta_tol: float = option(0.01, ge=0.0)
+    compute_covariance: bool = option(True)
+
+    def __post_init__(self) -> None:
+        enforce(self)  # the declared constraints and check(), also when built directly
+
+    def check(self) -> None:
+        if not math.isfinite(self.lag_s):
+            raise invalid("lag_s", self.lag_s, "must be finite")
+
+
+def _owner(factor) -> int:
+    """The window pose a factor leaves with: the oldest pose it touches."""
+    return min(gtsam.Symbol(k).index() for k in factor_keys(factor) if key_dim(k) == 3)
+
+
+def _copy_value(dst: gtsam.Values, src: gtsam.Values, key: int) -> None:
+    if key_dim(key) == 3:
+        dst.insert(key, src.atPose2(key))
+    else:
+        dst.insert(key, src.atPoint2(key))
+
+
+@register(
+    "sliding-window",
+    summary="our fixed-lag smoother: window optimised each step, leaving poses Schur-marginalised",
+    family="smoother",
+    config=SlidingWindowConfig,
+    phases=("online", "final"),
+)
+class SlidingWindowSmoother:
+    """A window of the last poses plus every landmark, with a linear prior from the poses that
+    left (see the module docstring)."""
+
+    def __init__(self, config: SlidingWindowConfig | None = None) -> None:
+        self.config = config or SlidingWindowConfig()
+
+    # ---------------------------------------------------------------------------- state
+
+    def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
+        self.info = info
+        self.dt = check_sigma(info.dt, "scenario dt")
+        self.builder = GraphBuilder(info)
+        self.values = gtsam.Values()
+        # the window's graph; factors that leave are removed (null slots, compacted now and
+        # then); owned: window pose -> slots of the factors that leave with it
+        self.graph = gtsam.NonlinearFactorGraph()
+        self.owned: dict[int, list[int]] = {}
+        self.prior: list[int] = []  # slots of the linear prior's LinearContainerFactors
+        self.fej_point = gtsam.Values()  # "fej": where each prior variable entered the prior
+        self.window: deque[int] = deque()
+        self.frozen: dict[int, tuple[FloatArray, FloatArray | None]] = {}  # k -> (pose, cov)
+        self.iterations = 0
+        self.marginalized = 0
+        g, v = self.builder.start()
+        self._add(g, v, 0)
+        self.frozen[0] = self._solve(0, [], "reset")
+        self.last_pose = self.frozen[0][0]
+
+    def _add(self, factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, k: int) -> None:
+        self.values.insert(values)
+        self.window.append(k)
+        for i in range(factors.size()):
+            f = factors.at(i)
+            self.owned.setdefault(_owner(f), []).append(self.graph.size())
+            self.graph.push_back(f)
+
+    def _compact(self) -> None:
+        """Rebuild the graph without its null slots once they are the majority."""
+        live = self.graph.nrFactors()
+        if self.graph.size() < 2 * live + 64:
+            return
+        g = gtsam.NonlinearFactorGraph()
+        moved: dict[int, int] = {}
+        for i in range(self.graph.size()):
+            f = self.graph.at(i)
+            if f is not None:
+                moved[i] = g.size()
+                g.push_back(f)
+        self.graph = g
+        self.owned = {k: [moved[i] for i in slots] for k, slots in self.owned.items()}
+        self.prior = [moved[i] for i in self.prior]
+
+    # ---------------------------------------------------------------------------- a step
+
+    def _solve(
+        self, k: int, leaving: list[int], where: str
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """Step 2 and 3: Gauss-Newton on the window, then the estimate of X(k) and the
+        covariances of X(k) and of the leaving poses (kept in ``frozen``), from the Bayes tree
+        of the last iteration (those poses are eliminated last: its root clique)."""
+        c = self.config
+        last = [X(j) for j in leaving] + [X(k)]
+        values = self.values
+        try:
+            for _ in range(int(c.max_iterations)):
+                gfg = self.graph.linearize(values)
+                order = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(gfg, last)
+                tree = gfg.eliminateMultifrontal(order)
+                delta = tree.optimize()  # H dx = g
+                values = values.retract(delta)  # x <- x (+) dx
+                self.iterations += 1
+                step_size = float(np.max(np.abs(delta.vector()))) if delta.size() else 0.0
+                if not math.isfinite(step_size):
+                    raise EstimatorError(f"{where}: sliding-window Gauss-Newton step is not finite")
+                if step_size < c.delta_tol:
+                    break
+            cov_of = {}
+            if c.compute_covariance:
+                for j in [k, *leaving]:
+                    p = pose_to_numpy(values.atPose2(X(j)))
+                    cov_of[j] = world_pose_cov(p, tree.marginalCovariance(X(j)))
+        except RuntimeError as exc:
+            raise EstimatorError(
+                f"{where}: sliding-window optimisation failed: {describe_gtsam_error(exc)}"
+            ) from exc
+        pose = pose_to_numpy(values.atPose2(X(k)))
+        if not np.all(np.isfinite(pose)):
+            raise EstimatorError(f"{where}: sliding-window optimisation gave a non-finite x{k}")
+        bad = [j for j, C in cov_of.items() if not np.all(np.isfinite(C))]
+        if bad:
+            raise EstimatorError(f"{where}: non-finite marginal covariance of x{bad[0]}")
+        self.values = values
+        for j in leaving:
+            self.frozen[j] = (pose_to_numpy(values.atPose2(X(j))), cov_of.get(j))
+        return pose, cov_of.get(k)
+
+    def _leaving(self, k: int) -> list[int]:
+        """Window poses that leave after step k (never X(k) itself)."""
+        c = self.config
+        if c.window_poses > 0:
+            n = max(len(self.window) - int(c.window_poses), 0)
+            return list(self.window)[:n]
+        t = k * self.dt
+        return [j for j in self.window if j != k and j * self.dt < t - c.lag_s]
+
+    def _marginalize(self, leaving: list[int], where: str) -> None:
+        """Step 4: linearise the factors of the leaving poses (and the prior touching them),
+        eliminate the poses, keep the rest as the new linear prior."""
+        if not leaving:
+            return
+        elim = [X(j) for j in leaving]
+        elim_set = set(elim)
+        slots = [i for j in leaving for i in self.owned.get(j, ())]
+        kept = []
+        for i in self.prior:
+            if elim_set.intersection(factor_keys(self.graph.at(i))):
+                slots.append(i)
+            else:
+                kept.append(i)
+        blanket = [self.graph.at(i) for i in slots]
+        point = self._linearization_point(blanket)
+        new = marginalize(blanket, point, elim, where)
+        if self.config.marginal_linearization == "fej":
+            for f in new:
+                for key in factor_keys(f):
+                    if not self.fej_point.exists(key):
+                        _copy_value(self.fej_point, point, key)
+        for i in slots:
+            self.graph.remove(i)
+        self.prior = kept
+        for f in new:
+            self.prior.append(self.graph.size())
+            self.graph.push_back(f)
+        for j in leaving:
+            self.owned.pop(j, None)
+            self.values.erase(X(j))
+            if self.fej_point.exists(X(j)):
+                self.fej_point.erase(X(j))
+            self.window.remove(j)
+        self.marginalized += len(leaving)
+        self._compact()
+
+    def _linearization_point(self, blanket: list) -> gtsam.Values:
+        """Values of every blanket variable: the current estimate, or for "fej" the point where
+        a variable entered the prior, when it is in it."""
+        point = gtsam.Values()
+        fej = self.config.marginal_linearization == "fej"
+        keys = sorted({k for f in blanket for k in factor_keys(f)})
+        for key in keys:
+            src = self.fej_point if fej and self.fej_point.exists(key) else self.values
+            _copy_value(point, src, key)
+        return point
+
+    def step(self, step: Step) -> StepEstimate:
+        k = int(step.k)
+        where = f"step {k}"
+        sf = self.builder.add_step(step, self.last_pose)
+        self._add(sf.factors, sf.values, k)
+        leaving = self._leaving(k)
+        pose, cov = self._solve(k, leaving, where)
+        self.frozen[k] = (pose, cov)
+        self.last_pose = pose
+        self._marginalize(leaving, where)
+        return self.builder.step_estimate(k, sf, pose, cov)
+
+    # ---------------------------------------------------------------------------- results
+
+    def trajectory(self) -> FloatArray:
+        P = np.array([self.frozen[k][0] for k in range(self.builder.k + 1)])
+        for k in self.window:
+            P[k] = pose_to_numpy(self.values.atPose2(X(k)))
+        return P
+
+    def finish(self) -> Estimate:
+        """Window poses and every landmark from the final window with their marginals; poses
+        that left keep their last estimate and covariance from inside it."""
+        where = "finish"
+        with_cov = self.config.compute_covariance
+        n = self.builder.k
+        poses = self.trajectory()
+        covs = np.full((n + 1, 3, 3), np.nan)
+        for k in range(n + 1):
+            c = self.frozen[k][1]
+            if c is not None and k not in self.window:
+                covs[k] = c
+        ids = sorted(self.builder.landmarks)
+        lms = landmarks_from(self.values, ids, where)
+        lcovs = None
+        if with_cov:
+            try:
+                m = gtsam.Marginals(self.graph, self.values)
+                for k in self.window:
+                    covs[k] = world_pose_cov(poses[k], m.marginalCovariance(X(k)))
+                lcovs = np.array([m.marginalCovariance(L(j)) for j in ids]).reshape(-1, 2, 2)
+            except RuntimeError as exc:
+                raise EstimatorError(
+                    f"{where}: sliding-window marginal failed: {describe_gtsam_error(exc)}"
+                ) from exc
+            if not (np.all(np.isfinite(covs)) and np.all(np.isfinite(lcovs))):
+                raise EstimatorError(f"{where}: non-finite final marginal covariance")
+        final = gtsam.Values()
+        for k in range(n + 1):
+            final.insert(X(k), gtsam.Pose2(*poses[k]))
+        for j in ids:
+            final.insert(L(j), self.values.atPoint2(L(j)))
+        c = self.builder.counters()
+        c["chi2"] = 2.0 * self.builder.graph.error(final)  # graph.error is half the chi-square
+        c.update(
+            {
+                "iterations": float(self.iterations),
+                "marginalized_poses": float(self.marginalized),
+                "window_poses": float(len(self.window)),
+                "prior_factors": float(len(self.prior)),
+                "lag_s": float(self.config.lag_s),
+            }
+        )
+        return Estimate(
+            poses=poses,
+            pose_covs=covs if with_cov else None,
+            landmark_ids=np.asarray(ids, dtype=np.int64),
+            landmarks=lms,
+            landmark_covs=lcovs,
+            counters=c,
+        )
+
+
+__all__ = ["LINEARIZATIONS", "SlidingWindowConfig", "SlidingWindowSmoother"]

@@ -1,0 +1,147 @@
+"""Factor-graph localization against the known map (``fg-loc``): iSAM2 over the poses only.
+
+The graph: a ``PriorFactorPose2`` on X(0) from the prior (world covariance turned into GTSAM's
+body-frame one), one ``BetweenFactorPose2`` per odometry increment (u_k, Q_k), and one
+``KnownLandmarkFactorPose2`` (gtsam 4.3) per observation of a known landmark: the landmark is a
+constant point of the map, and the measurement is its position in the robot frame,
+p = r [cos b, sin b], with the covariance J R J^T of that polar-to-Cartesian map
+(J = d p / d (r, b)); spurious observations (id -1) are ignored. Each step iSAM2 gets only the
+new factors and the new pose, initialised at the previous estimate (+) u_k.
+
+The start rule: a local optimiser needs a start near the truth. fg-loc starts from the prior
+mean (``start = "prior"``, the only rule implemented) and never re-initialises: on a global
+problem (a uniform prior is read as its Gaussian moments) or after a kidnapping it is expected
+to fail, and the localization report says so. Deterministic (the generator is not used).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import X
+
+from slamcmp import EstimatorError
+from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, ScenarioInfo, Step
+from slamcmp.estimators.base import Estimate, StepEstimate
+from slamcmp.estimators.gtsam_graph import (
+    check_covariance,
+    describe_gtsam_error,
+    odometry_factor,
+    pose_prior_factor,
+)
+from slamcmp.estimators.gtsam_results import poses_from, query_pose, world_pose_cov
+from slamcmp.estimators.registry import register
+from slamcmp.geometry import compose
+from slamcmp.validate import enforce, option
+
+
+@dataclass(frozen=True)
+class FGLocConfig:
+    """start: "prior" (the rule of the module docstring); relinearize_threshold (>= 0) of
+    iSAM2; compute_covariance: the latest pose's marginal each step."""
+
+    start: str = option("prior", choices=("prior",))
+    relinearize_threshold: float = option(0.01, ge=0.0)
+    compute_covariance: bool = True
+
+    def __post_init__(self) -> None:
+        enforce(self)
+
+
+def point_measurement(z: FloatArray, R: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Range-bearing z = [r, b] with covariance R -> the point p (2,) in the robot frame and
+    its covariance J R J^T (2x2)."""
+    r, b = float(z[0]), float(z[1])
+    c, s = np.cos(b), np.sin(b)
+    J = np.array([[c, -r * s], [s, r * c]])
+    return np.array([r * c, r * s]), J @ R @ J.T
+
+
+@register(
+    "fg-loc",
+    summary="factor-graph localization: iSAM2 over poses, known landmarks as constants",
+    family="localization",
+    config=FGLocConfig,
+)
+class FactorGraphLocalization:
+    """iSAM2 localization against the known map (module docstring)."""
+
+    def __init__(self, config: FGLocConfig | None = None) -> None:
+        self.config = config or FGLocConfig()
+
+    def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
+        if info.known_map is None or info.known_map.ids.size == 0:
+            raise EstimatorError(f"fg-loc: scenario {info.name!r} gives no landmark map")
+        self._ids = np.asarray(info.known_map.ids, dtype=np.int64)
+        self._map = np.asarray(info.known_map.positions, dtype=np.float64)
+        self._index = {int(i): j for j, i in enumerate(self._ids)}
+        self._R = np.asarray(info.sensor.R, dtype=np.float64)
+        p = gtsam.ISAM2Params()
+        p.setRelinearizeThreshold(float(self.config.relinearize_threshold))
+        self.isam = gtsam.ISAM2(p)
+        g = gtsam.NonlinearFactorGraph()
+        g.add(pose_prior_factor(np.asarray(info.prior_mean), np.asarray(info.prior_cov), X(0)))
+        v = gtsam.Values()
+        v.insert(X(0), gtsam.Pose2(*np.asarray(info.prior_mean, dtype=np.float64)))
+        self._update(g, v, "reset")
+        self._last = np.asarray(info.prior_mean, dtype=np.float64).copy()
+        self._k = 0
+        self._online = [self._last.copy()]
+        self._factors = 0
+
+    def _update(self, g: gtsam.NonlinearFactorGraph, v: gtsam.Values, where: str) -> None:
+        try:
+            self.isam.update(g, v)
+        except RuntimeError as exc:
+            raise EstimatorError(f"{where}: iSAM2 update failed: {describe_gtsam_error(exc)}"
+                                 ) from exc
+
+    def step(self, step: Step) -> StepEstimate:
+        k = self._k = int(step.k)
+        where = f"step {k}"
+        g = gtsam.NonlinearFactorGraph()
+        g.add(odometry_factor(k - 1, k, step.odometry, step.odometry_cov, where))
+        v = gtsam.Values()
+        v.insert(X(k), gtsam.Pose2(*compose(self._last, step.odometry)))
+        z = step.z
+        assoc = np.full(z.shape[0], -1, dtype=np.int64)
+        for i, lid in enumerate(np.asarray(step.landmark_id, dtype=np.int64)):
+            if int(lid) == SPURIOUS_ID or int(lid) not in self._index:
+                continue
+            p, C = point_measurement(z[i], self._R)
+            C = check_covariance(C, 2, f"{where}: observation {i}")
+            noise = gtsam.noiseModel.Gaussian.Covariance(C)
+            g.add(gtsam.KnownLandmarkFactorPose2(X(k), self._map[self._index[int(lid)]], p,
+                                                 noise))
+            assoc[i] = int(lid)
+        self._factors += g.size()
+        self._update(g, v, where)
+        pose, cov = query_pose(self.isam, k, where, self.config.compute_covariance, "fg-loc")
+        self._last = pose
+        self._online.append(pose.copy())
+        return StepEstimate(k=k, pose=pose, pose_cov=cov, associations=assoc,
+                            n_landmarks=int(self._ids.size))
+
+    def trajectory(self) -> FloatArray:
+        return np.array(self._online)
+
+    def finish(self) -> Estimate:
+        try:
+            values = self.isam.calculateBestEstimate()
+            poses = poses_from(values, self._k, "finish")
+            covs = None
+            if self.config.compute_covariance:
+                covs = np.array([world_pose_cov(poses[k], self.isam.marginalCovariance(X(k)))
+                                 for k in range(self._k + 1)])
+        except RuntimeError as exc:
+            raise EstimatorError(f"finish: iSAM2 estimate failed: {describe_gtsam_error(exc)}"
+                                 ) from exc
+        return Estimate(poses=poses, pose_covs=covs, landmark_ids=self._ids.copy(),
+                        landmarks=self._map.copy(),
+                        landmark_covs=np.zeros((self._ids.size, 2, 2)),
+                        counters={"factors": float(self._factors)})
+
+
+__all__ = ["FGLocConfig", "FactorGraphLocalization", "point_measurement"]

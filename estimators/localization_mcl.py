@@ -1,0 +1,395 @@
+"""Monte Carlo localization with a known map (``mcl``): a particle filter over (x, y, theta).
+
+Per step, on arrays of N particles (no Python loop over particles):
+
+1. motion       x_i' = x_i (+) (u (+) n_i), n_i ~ N(0, Q): the sampled odometry motion model
+                (the same right perturbation the data were drawn with).
+2. weighting    log w_i += sum_j log N(z_j; h(x_i', m_j), R): known ids (``association``
+                "known"; spurious ids -1 ignored) or, with unknown ids ("best"), the
+                best-matching landmark of the map for each observation and particle; the log
+                weights are normalised with log-sum-exp.
+3. resampling   when the effective sample size 1 / sum w_i^2 drops below ``resample_ess`` N:
+                low-variance (systematic) resampling, then roughening (Gordon et al. 1993:
+                jitter of ``roughening`` E_d N^(-1/3) per dimension, E_d the cloud's extent).
+   * augmented MCL (Thrun, Burgard & Fox, Probabilistic Robotics, table 8.3): w_slow and
+     w_fast follow the average likelihood with alpha_slow / alpha_fast; at resampling each
+     new particle is a uniform random pose in the map's extent with probability
+     max(0, 1 - w_fast / w_slow). The average likelihood is taken per observation (the m-th
+     root of sum_i w_i p(z | x_i) for m observations), so that a step with more landmarks in
+     view does not look like a better fit.
+   * KLD-sampling (Fox 2003): new particles are drawn until their count n reaches
+     (k - 1) / (2 eps) (1 - 2 / (9 (k - 1)) + sqrt(2 / (9 (k - 1))) z)^3 for the k bins
+     (kld_bin_m x kld_bin_m x kld_bin_deg) they occupy, z the upper 1 - delta quantile of the
+     standard normal (2.326 for delta = 0.01); bounded by min_particles and max_particles.
+
+Estimate: particles are binned (cluster_bin_m, cluster_bin_deg); the connected groups of
+occupied bins (heading wraps) are the hypotheses, those holding at least ``hypothesis_weight``
+of the weight are counted; the estimate is the weighted mean (circular for heading) of the
+heaviest group and its covariance the weighted sample covariance of that group.
+
+Randomness: only the generator given to :meth:`reset`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.special import logsumexp
+
+from slamcmp import EstimatorError
+from slamcmp.datasets.localization import map_extent, uniform_prior_box
+from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, ScenarioInfo, Step
+from slamcmp.estimators.base import Estimate, StepEstimate
+from slamcmp.estimators.registry import register
+from slamcmp.geometry import wrap_angle
+from slamcmp.validate import enforce, invalid, option
+
+# --------------------------------------------------------------------------------------------
+# the particle primitives (also used by the 1-D corridor filter of the tests)
+
+
+def normalise_log_weights(logw: FloatArray) -> tuple[FloatArray, float]:
+    """(weights summing to 1, log of the sum of exp(logw)) by log-sum-exp."""
+    lse = float(logsumexp(logw))
+    if not math.isfinite(lse):
+        raise EstimatorError("every particle has zero weight")
+    return np.exp(logw - lse), lse
+
+
+def effective_sample_size(w: FloatArray) -> float:
+    """1 / sum w_i^2 of normalised weights."""
+    return float(1.0 / np.sum(w * w))
+
+
+def low_variance_indices(w: FloatArray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Systematic resampling (Probabilistic Robotics table 4.4): n indices drawn with one
+    uniform r in [0, 1/n): the i-th pointer at (r + i) / n on the cumulative weights."""
+    c = np.cumsum(w)
+    c[-1] = 1.0
+    u = (rng.random() + np.arange(n)) / n
+    return np.minimum(np.searchsorted(c, u, side="right"), w.size - 1)
+
+
+def kld_bound(k: np.ndarray | int, epsilon: float, z: float) -> np.ndarray:
+    """Fox (2003): the particle count for k occupied bins, error epsilon, quantile z
+    (k <= 1 -> 1)."""
+    k = np.asarray(k, dtype=np.float64)
+    km1 = np.maximum(k - 1.0, 1.0)
+    a = 2.0 / (9.0 * km1)
+    n = km1 / (2.0 * epsilon) * (1.0 - a + np.sqrt(a) * z) ** 3
+    return np.where(k <= 1.0, 1.0, n)
+
+
+def sample_motion(x: FloatArray, u: FloatArray, Q: FloatArray,
+                  rng: np.random.Generator) -> FloatArray:
+    """x_i (+) (u (+) n_i), n_i ~ N(0, Q), for particles x (N, 3)."""
+    n = rng.standard_normal((x.shape[0], 3)) @ np.linalg.cholesky(Q).T
+    c, s = np.cos(u[2]), np.sin(u[2])
+    ux = u[0] + c * n[:, 0] - s * n[:, 1]  # u (+) n
+    uy = u[1] + s * n[:, 0] + c * n[:, 1]
+    ut = u[2] + n[:, 2]
+    ct, st = np.cos(x[:, 2]), np.sin(x[:, 2])
+    out = np.empty_like(x)
+    out[:, 0] = x[:, 0] + ct * ux - st * uy
+    out[:, 1] = x[:, 1] + st * ux + ct * uy
+    out[:, 2] = wrap_angle(x[:, 2] + ut)
+    return out
+
+
+def range_bearing_loglik(x: FloatArray, lm: FloatArray, z: FloatArray, var: FloatArray
+                         ) -> FloatArray:
+    """log N(z; h(x_i, l), diag(var)) without the constant, for particles x (N, 3), landmark
+    positions lm (L, 2) and their observations z (L, 2): (N, L)."""
+    dx = lm[None, :, 0] - x[:, 0, None]
+    dy = lm[None, :, 1] - x[:, 1, None]
+    r = np.hypot(dx, dy)
+    b = np.asarray(wrap_angle(np.arctan2(dy, dx) - x[:, 2, None] - z[None, :, 1]))
+    return -0.5 * ((r - z[None, :, 0]) ** 2 / var[0] + b * b / var[1])
+
+
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MCLConfig:
+    """particles: the count (fixed without KLD, the first set with it); association "known" |
+    "best"; resample_ess: resample when ESS < this fraction of N; roughening: K of the
+    post-resampling jitter (0 = none); augmented: random-particle injection with alpha_slow
+    < alpha_fast; kld: KLD-sampling with kld_bin_m / kld_bin_deg, kld_epsilon, kld_z,
+    min_particles <= max_particles (a uniform prior starts with max_particles); cluster_bin_m,
+    cluster_bin_deg and hypothesis_weight: the hypotheses of the estimate."""
+
+    particles: int = option(1000, ge=1)
+    association: str = option("known", choices=("known", "best"))
+    resample_ess: float = option(0.5, gt=0.0, le=1.0)
+    roughening: float = option(0.2, ge=0.0)
+    augmented: bool = True
+    alpha_slow: float = option(0.001, gt=0.0, lt=1.0)
+    alpha_fast: float = option(0.1, gt=0.0, lt=1.0)
+    kld: bool = True
+    kld_bin_m: float = option(0.5, gt=0.0)
+    kld_bin_deg: float = option(10.0, gt=0.0)
+    kld_epsilon: float = option(0.05, gt=0.0, lt=1.0)
+    kld_z: float = option(2.326, gt=0.0)
+    min_particles: int = option(300, ge=1)
+    max_particles: int = option(20000, ge=1)
+    margin_m: float = option(1.0, ge=0.0)
+    cluster_bin_m: float = option(1.0, gt=0.0)
+    cluster_bin_deg: float = option(30.0, gt=0.0)
+    hypothesis_weight: float = option(0.05, gt=0.0, lt=1.0)
+
+    def check(self) -> None:
+        if self.alpha_slow >= self.alpha_fast:
+            raise invalid("alpha_slow", self.alpha_slow, f"must be < alpha_fast {self.alpha_fast}")
+        if self.min_particles > self.max_particles:
+            raise invalid("min_particles", self.min_particles,
+                          f"must be <= max_particles {self.max_particles}")
+
+    def __post_init__(self) -> None:
+        enforce(self)
+
+
+@register(
+    "mcl",
+    summary="Monte Carlo localization: augmented MCL with KLD-sampling, known map",
+    family="localization",
+    config=MCLConfig,
+)
+class MCLocalization:
+    """Particle filter against the known map (module docstring)."""
+
+    def __init__(self, config: MCLConfig | None = None) -> None:
+        self.config = config or MCLConfig()
+
+    def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
+        cfg = self.config
+        if info.known_map is None or info.known_map.ids.size == 0:
+            raise EstimatorError(f"mcl: scenario {info.name!r} gives no landmark map")
+        self.rng = rng
+        self._ids = np.asarray(info.known_map.ids, dtype=np.int64)
+        self._map = np.asarray(info.known_map.positions, dtype=np.float64)
+        self._index = {int(i): j for j, i in enumerate(self._ids)}
+        box = map_extent(self._map, cfg.margin_m)
+        ubox = uniform_prior_box(info.prior_mean, info.prior_cov)
+        if ubox is not None:
+            box = (min(box[0], ubox[0]), max(box[1], ubox[1]),
+                   min(box[2], ubox[2]), max(box[3], ubox[3]))
+        self.box = box
+        self._var = np.array([info.sensor.sigma_range**2, info.sensor.sigma_bearing**2])
+        if ubox is not None:
+            n = cfg.max_particles if cfg.kld else cfg.particles
+            self.x = self._uniform(n, ubox)
+        else:
+            n = cfg.particles
+            L = np.linalg.cholesky(np.asarray(info.prior_cov, dtype=np.float64))
+            self.x = np.asarray(info.prior_mean) + rng.standard_normal((n, 3)) @ L.T
+            self.x[:, 2] = wrap_angle(self.x[:, 2])
+        self.logw = np.full(self.x.shape[0], -math.log(self.x.shape[0]))
+        self.w_slow = self.w_fast = 0.0
+        self._k = 0
+        self.counters = dict.fromkeys(("resamples", "injected", "particle_steps"), 0.0)
+        pose, cov, nh = self.estimate()
+        self._poses, self._covs, self.hypotheses = [pose], [cov], [nh]
+        self.n_particles = [self.x.shape[0]]
+
+    def _uniform(self, n: int, box) -> FloatArray:
+        u = self.rng.random((n, 3))
+        return np.column_stack([box[0] + (box[1] - box[0]) * u[:, 0],
+                                box[2] + (box[3] - box[2]) * u[:, 1],
+                                -math.pi + 2.0 * math.pi * u[:, 2]])
+
+    # ---------------------------------------------------------------- protocol
+
+    def step(self, step: Step) -> StepEstimate:
+        self._k = k = int(step.k)
+        Q = np.asarray(step.odometry_cov, dtype=np.float64)
+        self.x = sample_motion(self.x, np.asarray(step.odometry, np.float64), Q, self.rng)
+        assoc = self.weigh(step)
+        w = np.exp(self.logw)
+        if effective_sample_size(w) < self.config.resample_ess * w.size:
+            self.resample(w)
+        self.counters["particle_steps"] += self.x.shape[0]
+        pose, cov, nh = self.estimate()
+        self._poses.append(pose)
+        self._covs.append(cov)
+        self.hypotheses.append(nh)
+        self.n_particles.append(self.x.shape[0])
+        return StepEstimate(k=k, pose=pose, pose_cov=cov, associations=assoc,
+                            n_landmarks=int(self._ids.size))
+
+    def finish(self) -> Estimate:
+        c = dict(self.counters)
+        c["hypotheses_max"] = float(max(self.hypotheses))
+        c["particles_mean"] = float(np.mean(self.n_particles))
+        c["particles_max"] = float(max(self.n_particles))
+        return Estimate(
+            poses=np.array(self._poses), pose_covs=np.array(self._covs),
+            landmark_ids=self._ids.copy(), landmarks=self._map.copy(),
+            landmark_covs=np.zeros((self._ids.size, 2, 2)), counters=c,
+        )
+
+    def trajectory(self) -> FloatArray:
+        return np.array(self._poses)
+
+    # ---------------------------------------------------------------- weighting
+
+    def weigh(self, step: Step) -> np.ndarray:
+        """Step 2: add the observations' log-likelihoods, update w_slow / w_fast, normalise."""
+        z = step.z
+        ids = np.asarray(step.landmark_id, dtype=np.int64)
+        assoc = np.full(z.shape[0], -1, dtype=np.int64)
+        if self.config.association == "known":
+            rows = [i for i, lid in enumerate(ids)
+                    if int(lid) != SPURIOUS_ID and int(lid) in self._index]
+            if not rows:
+                return assoc
+            lm = self._map[[self._index[int(ids[i])] for i in rows]]
+            ll = range_bearing_loglik(self.x, lm, z[rows], self._var).sum(axis=1)
+            assoc[rows] = ids[rows]
+            m = len(rows)
+        else:
+            if z.shape[0] == 0:
+                return assoc
+            ll = np.zeros(self.x.shape[0])
+            for i in range(z.shape[0]):  # best-matching map landmark per particle
+                lli = range_bearing_loglik(self.x, self._map, np.repeat(z[i:i + 1],
+                                           self._map.shape[0], 0), self._var)
+                ll += lli.max(axis=1)
+            m = z.shape[0]
+        ll = ll - m * 0.5 * math.log(4.0 * math.pi**2 * self._var[0] * self._var[1])
+        # average likelihood per observation: (sum_i w_i p(z | x_i))^(1/m)
+        w_avg = math.exp(float(logsumexp(self.logw + ll)) / m)
+        a_s, a_f = self.config.alpha_slow, self.config.alpha_fast
+        self.w_slow += a_s * (w_avg - self.w_slow)
+        self.w_fast += a_f * (w_avg - self.w_fast)
+        try:
+            w, _ = normalise_log_weights(self.logw + ll)
+        except EstimatorError as exc:
+            raise EstimatorError(f"step {self._k}: {exc}") from None
+        with np.errstate(divide="ignore"):
+            self.logw = np.log(w)
+        return assoc
+
+    # ---------------------------------------------------------------- resampling
+
+    def resample(self, w: FloatArray) -> None:
+        """Step 3: low-variance resampling (with injection and KLD-sampling when enabled)."""
+        cfg = self.config
+        rng = self.rng
+        n_old = w.size
+        n_draw = cfg.max_particles if cfg.kld else n_old
+        x = self.x[low_variance_indices(w, n_draw, rng)]
+        if cfg.kld:
+            x = x[rng.permutation(n_draw)]  # a prefix of a permuted systematic draw
+        p_inject = 0.0
+        if cfg.augmented and self.w_slow > 0.0:
+            p_inject = max(0.0, 1.0 - self.w_fast / self.w_slow)
+        if p_inject > 0.0:
+            flag = rng.random(n_draw) < p_inject
+            if flag.any():
+                x[flag] = self._uniform(int(flag.sum()), self.box)
+        if cfg.kld:
+            n = self._kld_count(x)
+            x = x[:n]
+        n = x.shape[0]
+        if p_inject > 0.0:
+            self.counters["injected"] += float(flag[:n].sum())  # noqa: F821 (set above)
+        if cfg.roughening > 0.0 and n > 1:
+            ext = np.array([np.ptp(x[:, 0]), np.ptp(x[:, 1]),
+                            np.ptp(np.asarray(wrap_angle(x[:, 2] - x[0, 2])))])
+            sig = cfg.roughening * ext * n ** (-1.0 / 3.0)
+            x = x + rng.standard_normal((n, 3)) * sig
+            x[:, 2] = wrap_angle(x[:, 2])
+        self.x = x
+        self.logw = np.full(n, -math.log(n))
+        self.counters["resamples"] += 1.0
+
+    def _kld_count(self, x: FloatArray) -> int:
+        """The smallest prefix length n >= min_particles with n >= KLD bound of its bins."""
+        cfg = self.config
+        b = self._bins(x, cfg.kld_bin_m, cfg.kld_bin_deg)
+        _, first = np.unique(b, return_index=True)
+        new = np.zeros(b.size, dtype=np.int64)
+        new[first] = 1
+        k = np.cumsum(new)
+        n = np.arange(1, b.size + 1)
+        ok = (n >= kld_bound(k, cfg.kld_epsilon, cfg.kld_z)) & (n >= cfg.min_particles)
+        hit = np.flatnonzero(ok)
+        return int(hit[0] + 1) if hit.size else int(b.size)
+
+    def _bins(self, x: FloatArray, cell: float, deg: float) -> np.ndarray:
+        nt = max(1, int(round(360.0 / deg)))
+        ix = np.floor((x[:, 0] - self.box[0]) / cell).astype(np.int64)
+        iy = np.floor((x[:, 1] - self.box[2]) / cell).astype(np.int64)
+        it = np.floor((np.asarray(wrap_angle(x[:, 2])) + math.pi) / (2 * math.pi) * nt)
+        it = np.clip(it.astype(np.int64), 0, nt - 1)
+        return (ix * 1_000_003 + iy) * 1009 + it
+
+    # ---------------------------------------------------------------- estimate
+
+    def clusters(self) -> tuple[np.ndarray, FloatArray]:
+        """Cluster label (C,) per particle and the weight of each cluster (C,)."""
+        cfg = self.config
+        nt = max(1, int(round(360.0 / cfg.cluster_bin_deg)))
+        c = cfg.cluster_bin_m
+        ix = np.floor((self.x[:, 0] - self.box[0]) / c).astype(np.int64)
+        iy = np.floor((self.x[:, 1] - self.box[2]) / c).astype(np.int64)
+        it = np.floor((np.asarray(wrap_angle(self.x[:, 2])) + math.pi) / (2 * math.pi) * nt)
+        it = np.clip(it.astype(np.int64), 0, nt - 1)
+        ix -= ix.min()
+        iy -= iy.min()
+        occ = np.zeros((ix.max() + 1, iy.max() + 1, nt), dtype=bool)
+        occ[ix, iy, it] = True
+        lab, n = ndimage.label(occ, structure=np.ones((3, 3, 3), dtype=bool))
+        if nt > 2 and n > 1:  # heading wraps: join groups touching across -pi / pi
+            parent = np.arange(n + 1)
+
+            def root(a: int) -> int:
+                while parent[a] != a:
+                    a = parent[a]
+                return a
+
+            first, last = lab[:, :, 0], lab[:, :, nt - 1]
+            for dxy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1),
+                        (-1, 1)):
+                a = first
+                b = np.roll(np.roll(last, dxy[0], 0), dxy[1], 1)
+                for p, q in zip(a[(a > 0) & (b > 0)], b[(a > 0) & (b > 0)], strict=True):
+                    rp, rq = root(int(p)), root(int(q))
+                    if rp != rq:
+                        parent[rq] = rp
+            roots = np.array([root(i) for i in range(n + 1)])
+            lab = roots[lab]
+        labels = lab[ix, iy, it]
+        uniq, inv = np.unique(labels, return_inverse=True)
+        w = np.exp(self.logw)
+        return inv, np.bincount(inv, weights=w, minlength=uniq.size)
+
+    def estimate(self) -> tuple[FloatArray, FloatArray, int]:
+        """(pose (3,), covariance (3x3), hypotheses): the heaviest cluster's weighted mean
+        (circular heading) and weighted sample covariance; hypotheses = clusters holding at
+        least hypothesis_weight of the weight."""
+        inv, cw = self.clusters()
+        best = int(np.argmax(cw))
+        sel = inv == best
+        x = self.x[sel]
+        w = np.exp(self.logw[sel])
+        w = w / w.sum()
+        th = math.atan2(float(w @ np.sin(x[:, 2])), float(w @ np.cos(x[:, 2])))
+        mean = np.array([float(w @ x[:, 0]), float(w @ x[:, 1]), th])
+        e = x - mean
+        e[:, 2] = wrap_angle(e[:, 2])
+        P = (e * w[:, None]).T @ e
+        denom = 1.0 - float(w @ w)  # unbiased weighted covariance
+        if denom > 1e-12:
+            P = P / denom
+        P = 0.5 * (P + P.T) + 1e-12 * np.eye(3)
+        nh = int((cw >= self.config.hypothesis_weight * cw.sum()).sum())
+        return mean, P, max(nh, 1)
+
+
+__all__ = ["MCLConfig", "MCLocalization", "effective_sample_size", "kld_bound",
+           "low_variance_indices", "normalise_log_weights", "sample_motion"]

@@ -1,0 +1,149 @@
+"""Report section: the consistency study of a scenario with ground truth and 2 seeds or more:
+ANEES of pose and heading against step with the Monte Carlo band, a table of the cross-seed
+numbers of metrics.csv, and sentences that state them."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from slamcmp.reports import figures as F
+from slamcmp.reports.data import PHASES, ANEESCurve, CrossSeed, RunData, Scenario
+from slamcmp.reports.layout import FigureSink, figure_legend, row_log
+from slamcmp.reports.text import DASH, coverage, fmt, fmt_step, pct
+
+# Huang, Mourikis & Roumeliotis (IJRR 2010): by registry kind, the estimators whose pose
+# ANEES they predict to be ordered ideal <= FEJ < standard EKF in distance to the dof.
+HUANG_KINDS = ("ekf-ideal", "ekf-fej", "ekf")
+
+
+def consistency_study(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str, Any] | None:
+    """The study's figure, table rows and sentences (None below 2 seeds or without truth)."""
+    if len(sc.seeds) < 2 or not sc.has_truth:
+        return None
+    cov = coverage(data.alpha)
+    rows, sentences = [], []
+    fig = F.new_figure(10.4, 6.4)
+    axes = fig.subplots(2, 2, squeeze=False, sharex=True, sharey="row")
+    bands: dict[tuple[int, int], ANEESCurve] = {}
+    for e in sc.estimators:
+        for j, ph in enumerate(PHASES):
+            xp, xh = data.cross_seed(sc, e, ph, "pose"), data.cross_seed(sc, e, ph, "head")
+            cp = data.anees_curve(sc, e, ph, "pose")
+            if xp is None or cp is None:
+                continue
+            c = F.estimator_colour(e)
+            for i, (curve, cross) in enumerate(((cp, xp),
+                                                (data.anees_curve(sc, e, ph, "head"), xh))):
+                if curve is None:
+                    continue
+                F.plot_series_on_axes(axes[i, j], curve.steps, curve.anees, c, e)
+                if cross is not None and cross.first_above_step is not None:
+                    axes[i, j].axvline(cross.first_above_step, color=c, lw=0.8, ls=":")
+                old = bands.get((i, j))
+                if old is None or curve.n_runs > old.n_runs:
+                    bands[(i, j)] = curve
+            pos_rmse, head_rmse = data.rmse(sc, e, ph)
+            rows.append({
+                "estimator": e, "phase": ph, "oracle": data.is_oracle(e),
+                "anees_pose": fmt(xp.mean), "band_pose": _band(xp),
+                "inside_pose": pct(xp.frac_inside),
+                "leaves_pose": fmt_step(xp.first_above_step),
+                "anees_head": fmt(xh.mean) if xh else DASH,
+                "band_head": _band(xh) if xh else DASH,
+                "inside_head": pct(xh.frac_inside) if xh else DASH,
+                "leaves_head": fmt_step(xh.first_above_step) if xh else DASH,
+                "pos_rmse": fmt(pos_rmse), "head_rmse": fmt(np.degrees(head_rmse)),
+                "verdict": xp.verdict, "anees_pose_value": xp.mean,
+            })
+            sentences.append(describe(e, ph, xp, cp, xh, data.anees_curve(sc, e, ph, "head"),
+                                      pos_rmse, data.is_oracle(e), cov))
+    if not rows:
+        return None
+    for i, what in enumerate(("pose, 3 dof", "heading, 1 dof")):
+        for j, ph in enumerate(PHASES):
+            ax = axes[i, j]
+            band = bands.get((i, j))
+            if band is not None:
+                F.plot_band_on_axes(ax, band.steps, band.lower, band.upper,
+                                    label=f"{cov} Monte Carlo band")
+            ax.set_title(f"{ph}: ANEES ({what})")
+        row_log(axes[i], 1.5)
+        axes[i, 0].set_ylabel(f"ANEES ({what.split(',')[0]})")
+    for ax in axes[-1, :]:
+        ax.set_xlabel("step")
+    figure_legend(fig, axes, sc.estimators)
+    f = sink.save(fig, f"{sc.slug}_consistency_study.png",
+                  "Consistency study: ANEES against step",
+                  f"Average NEES over {len(sc.seeds)} seeds of the pose (top) and heading "
+                  f"(bottom), online and final, with the {cov} chi-square bounds; dotted "
+                  "vertical lines: the step from which an estimator stays above the band.")
+    sentences += ordering_sentences(rows, data.kinds)
+    return {"figure": f, "rows": rows, "sentences": sentences, "n_seeds": len(sc.seeds),
+            "coverage": cov}
+
+
+def _band(x: CrossSeed) -> str:
+    return f"{fmt(x.lower, 4)} to {fmt(x.upper, 4)}"
+
+
+def describe(e: str, ph: str, pose: CrossSeed, pose_curve: ANEESCurve, head: CrossSeed | None,
+             head_curve: ANEESCurve | None, pos_rmse: float, oracle: bool, cov: str) -> str:
+    """One sentence per estimator and phase, from the numbers only."""
+    ref = " (oracle reference)" if oracle else ""
+    if pose.first_above_step is not None:
+        s = (f"{e}{ref}, {ph}: the pose ANEES leaves the {cov} band for good at step "
+             f"{pose.first_above_step} ({_tail(pose_curve, pose.first_above_step)}; inside at "
+             f"{pct(pose.frac_inside)} of steps, mean {fmt(pose.mean)} against an "
+             "expected 3)")
+    else:
+        s = (f"{e}{ref}, {ph}: the pose ANEES is inside the {cov} band at "
+             f"{pct(pose.frac_inside)} of steps and is not above it at the end "
+             f"(mean {fmt(pose.mean)} against an expected 3)")
+    if head is not None:
+        if head.first_above_step is not None and head_curve is not None:
+            s += (f"; the heading ANEES leaves it for good at step "
+                  f"{head.first_above_step} ({_tail(head_curve, head.first_above_step)})")
+        else:
+            s += f"; the heading ANEES is inside at {pct(head.frac_inside)} of steps"
+    return s + f"; position RMSE {fmt(pos_rmse)} m."
+
+
+def _tail(r: ANEESCurve, first: int) -> str:
+    """How many of the steps with a value lie from step ``first`` to the end."""
+    ok = np.isfinite(r.anees)
+    n = int((ok & (r.steps >= first)).sum())
+    return f"above it for the last {n} of {int(ok.sum())} steps"
+
+
+def _label_of_kind(kind: str, labels: set[str], kinds: dict[str, str]) -> str | None:
+    """The estimator label standing for a registry kind: the label equal to the kind, else
+    the only label of that kind, else None."""
+    if kind in labels and kinds.get(kind, kind) == kind:
+        return kind
+    mine = [lab for lab in sorted(labels) if kinds.get(lab) == kind]
+    return mine[0] if len(mine) == 1 else None
+
+
+def ordering_sentences(rows: list[dict[str, Any]], kinds: dict[str, str]) -> list[str]:
+    """Comparisons the literature makes, stated only as the numbers come out."""
+    out = []
+    for ph in PHASES:
+        val = {r["estimator"]: float(r["anees_pose_value"]) for r in rows
+               if r["phase"] == ph and math.isfinite(r["anees_pose_value"])
+               and r["anees_pose_value"] > 0}
+        if len(val) < 2:
+            continue
+        order = sorted(val, key=lambda k: (abs(math.log(max(val[k], 1e-300) / 3.0)), k))
+        out.append(f"{ph}: closest to the expected pose ANEES of 3 first: "
+                   + ", ".join(f"{k} {fmt(val[k])}" for k in order) + ".")
+        ideal, fej, ekf = (_label_of_kind(k, set(val), kinds) for k in HUANG_KINDS)
+        if ideal is not None and fej is not None and ekf is not None:
+            d = {k: abs(math.log(val[k] / 3.0)) for k in (ideal, fej, ekf)}
+            holds = d[ideal] <= d[fej] < d[ekf]
+            out.append(f"{ph}: the ordering Huang et al. predict (ideal EKF at least as close "
+                       f"to 3 as FEJ-EKF, FEJ-EKF closer than the standard EKF) "
+                       f"{'holds' if holds else 'does not hold'} in this run.")
+    return out

@@ -1,0 +1,57 @@
+"""Figure plumbing shared by the report's sections: where PNGs go and in which order, one
+legend per figure, log scales for rows of axes. Sections draw; this module files the result."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slamcmp.reports import figures as F
+from slamcmp.reports.data import Figure
+
+
+class FigureSink:
+    """Writes each figure of the report to ``out/<name>`` (no timestamps) and keeps them in
+    the order drawn: that order is the page's list of files."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = Path(out)
+        self.figures: list[Figure] = []
+
+    def save(self, fig: Any, name: str, title: str, caption: str) -> Figure:
+        F.save_png(fig, self.out / name)
+        f = Figure(name, title, caption)
+        self.figures.append(f)
+        return f
+
+
+def row_log(row: np.ndarray, decades: float) -> None:
+    """A log y-scale for a row of axes sharing y when their lines together span decades."""
+    ys = [np.asarray(line.get_ydata(), float) for ax in row for line in ax.get_lines()
+          if len(line.get_ydata()) > 2]
+    if ys and F.use_log_if_spans_decades(row[0], np.concatenate(ys), decades=decades):
+        # keep the chi-square bands (filled areas) in view too
+        band = [p.vertices[:, 1] for ax in row for c in ax.collections for p in c.get_paths()]
+        band = np.concatenate(band) if band else np.zeros(0)
+        band = band[np.isfinite(band) & (band > 0)]
+        if band.size:
+            lo, hi = row[0].get_ylim()
+            row[0].set_ylim(min(lo, band.min() / 1.2), max(hi, band.max() * 1.2))
+
+
+def figure_legend(fig: Any, axes: np.ndarray, order: list[str] | None = None) -> None:
+    """One legend for the figure, outside the axes, with every label once: the names in
+    ``order`` (estimators) first in that order, then bands and events as they appear."""
+    seen: dict[str, Any] = {}
+    for ax in axes.ravel():
+        hs, ls = ax.get_legend_handles_labels()
+        for h, lab in zip(hs, ls, strict=True):
+            if lab and not lab.startswith("_") and lab not in seen:
+                seen[lab] = h
+    rank = {n: i for i, n in enumerate(order or [])}
+    seen = dict(sorted(seen.items(), key=lambda kv: rank.get(kv[0], len(rank))))
+    if seen:
+        fig.legend(list(seen.values()), list(seen), loc="outside lower center",
+                   ncols=min(5, len(seen)))

@@ -1,0 +1,95 @@
+"""Report section: cost against landmark count or steps for suites that sweep a parameter
+([[sweep]] entries of the suite), log-log with a fitted power law t = a n^b."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from slamcmp.reports import figures as F
+from slamcmp.reports.data import RunData, estimator_order
+from slamcmp.reports.layout import FigureSink
+from slamcmp.reports.text import fmt, slug
+
+
+def scaling_fit(x: np.ndarray, t: np.ndarray) -> tuple[float, float]:
+    """Exponent b (slamcmp.metrics.timing.scaling_exponent) and prefactor a of t = a x^b."""
+    from slamcmp.metrics.timing import scaling_exponent
+
+    b = scaling_exponent(x, t)
+    good = np.isfinite(x) & np.isfinite(t) & (x > 0) & (t > 0)
+    if not math.isfinite(b) or not good.any():
+        return math.nan, math.nan
+    return b, float(np.exp(np.mean(np.log(t[good]) - b * np.log(x[good]))))
+
+
+def sweeps(manifest: dict[str, Any]) -> dict[tuple[str, str], dict[float, str]]:
+    """(sweep group, parameter) -> {parameter value: scenario name} from the suite's
+    resolved scenario entries (sweep_name / sweep_param / sweep_value, or a nested
+    {"sweep": {"param", "value"}} beside "base")."""
+    out: dict[tuple[str, str], dict[float, str]] = {}
+    for entry in (manifest.get("config") or {}).get("scenarios") or []:
+        if not isinstance(entry, dict):
+            continue
+        sw = entry.get("sweep") if isinstance(entry.get("sweep"), dict) else {
+            "param": entry.get("sweep_param"), "value": entry.get("sweep_value")}
+        if sw.get("param") is None or sw.get("value") is None:
+            continue
+        group = entry.get("sweep_name") or entry.get("base") or entry.get("source") or ""
+        key = (str(group), str(sw["param"]))
+        out.setdefault(key, {})[float(sw["value"])] = str(entry.get("name"))
+    return out
+
+
+def scaling(data: RunData, sink: FigureSink) -> list[dict[str, Any]]:
+    """Log-log time against landmark count / steps for scenarios that sweep a parameter:
+    per sweep {"base", "param", "figure", "rows": [{"estimator", "exponent",
+    "exponent_total"}]}."""
+    out = []
+    for (base, param), values in sorted(sweeps(data.manifest).items()):
+        if len(values) < 2:
+            continue
+        xs = np.array(sorted(values))
+        fig = F.new_figure(10.0, 4.2)
+        ax_step, ax_total = fig.subplots(1, 2, sharex=True)
+        rows = []
+        ests = estimator_order(data.manifest, {t.estimator for t in data.trials
+                                               if t.scenario in values.values()})
+        for e in ests:
+            t_step, t_total = [], []
+            for x in xs:
+                T = [tr.run for tr in data.trials if tr.ok
+                     and tr.scenario == values[x] and tr.estimator == e]
+                t_step.append(float(np.nanmedian(np.concatenate([r.step_time_s for r in T])))
+                              if T else math.nan)
+                # amortised: everything the estimator spent, step() calls and finish()
+                t_total.append(float(np.median([
+                    (np.nansum(r.step_time_s) + r.finish_time_s) / r.step_time_s.size
+                    for r in T])) if T else math.nan)
+            row = {"estimator": e}
+            for ax, t, key in ((ax_step, np.array(t_step), "exponent"),
+                               (ax_total, np.array(t_total), "exponent_total")):
+                b, a = scaling_fit(xs, t)
+                F.plot_scaling_on_axes(ax, xs, t, F.estimator_colour(e), e, exponent=b,
+                                       prefactor=a)
+                row[key] = fmt(b)
+            rows.append(row)
+        what = "landmarks" if param.startswith("landmarks") else "steps"
+        for ax in (ax_step, ax_total):
+            ax.set_xlabel(f"{what} ({param})")
+            ax.legend(title=r"fit $t = a\,n^b$", fontsize="small")
+        ax_step.set_ylabel("median time of one step() [ms]")
+        ax_total.set_ylabel("(all step() + finish()) / steps [ms]")
+        ax_step.set_title("online cost per step")
+        ax_total.set_title("amortised cost per step, finish included")
+        f = sink.save(fig, f"scaling_{slug(base + '_' + param)}.png",
+                      f"Scaling with {what}",
+                      f"Left: median per-step time over all steps and seeds of scenarios "
+                      f"derived from {base!s}, against {param}. Right: the whole cost "
+                      "(every step() and the final solve in finish()) divided by the steps, "
+                      "median over seeds: batch pays at the end. Dashed: least-squares "
+                      "power law t = a n^b.")
+        out.append({"base": base, "param": param, "figure": f, "rows": rows})
+    return out

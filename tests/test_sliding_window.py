@@ -1,0 +1,241 @@
+"""The sliding-window smoother against exact computations: on a linear-Gaussian chain its window
+is the exact marginal of the full least-squares problem, with a window longer than the run it is
+iSAM2, and its Schur complement equals GTSAM's elimination of the same blanket."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.symbol_shorthand import X
+from oracles.loop import loop_scenario
+
+from slamcmp import geometry as geo
+from slamcmp.datasets.types import Observations, Scenario, SensorSpec
+from slamcmp.estimators import registry
+from slamcmp.estimators.base import run_estimator
+from slamcmp.estimators.gtsam_fixed_lag import FixedLagSmoother
+from slamcmp.estimators.gtsam_isam2 import ISAM2Config, ISAM2Smoother
+from slamcmp.estimators.gtsam_marginal import (
+    information,
+    linearize,
+    marginalize,
+    schur_marginal,
+    separator,
+    touching,
+)
+from slamcmp.estimators.gtsam_sliding_window import SlidingWindowConfig, SlidingWindowSmoother
+from slamcmp.validate import OptionError
+
+RNG = np.random.default_rng(0)  # the smoother is deterministic: reset's generator is unused
+TH0 = 0.5  # the known, fixed heading [rad] of the linear-Gaussian chain
+S_TH = 1e-7  # heading sigma that makes it "known" [rad]
+P0_XY = np.array([[0.02, 0.005], [0.005, 0.01]])
+Q_XY = np.array([[0.04**2, 0.3 * 0.04 * 0.02], [0.3 * 0.04 * 0.02, 0.02**2]])
+
+
+def _block3(C2: np.ndarray) -> np.ndarray:
+    C = np.zeros((3, 3))
+    C[:2, :2] = C2
+    C[2, 2] = S_TH**2
+    return C
+
+
+def _chain(n: int, seed: int) -> Scenario:
+    """Straight drive at the known heading TH0, noisy translation increments, no landmarks: a
+    linear-Gaussian problem in the positions, x_k = x_{k-1} + R(TH0) u_k."""
+    rng = np.random.default_rng(seed)
+    u = np.zeros((n, 3))
+    u[:, 0] = 1.0
+    u[:, :2] += rng.multivariate_normal(np.zeros(2), Q_XY, size=n)
+    none = Observations(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0),
+                        np.zeros(0))
+    return Scenario(
+        name="chain", seed=seed, dt=1.0, prior_mean=np.array([1.0, -2.0, TH0]),
+        prior_cov=_block3(P0_XY), odometry=u, odometry_cov=np.tile(_block3(Q_XY), (n, 1, 1)),
+        observations=none, sensor=SensorSpec(), odometry_noise=None, poses_true=None,
+        landmark_ids=np.zeros(0, dtype=np.int64), landmarks_true=None,
+    )
+
+
+def _least_squares(m0: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Batch weighted least squares over every position of the chain (the full graph):
+    the mean (n+1, 2) and the joint covariance (2(n+1), 2(n+1))."""
+    n = len(u)
+    R = np.array([[math.cos(TH0), -math.sin(TH0)], [math.sin(TH0), math.cos(TH0)]])
+    Wp = np.linalg.inv(P0_XY)
+    Wq = np.linalg.inv(Q_XY)
+    H = np.zeros((2 * (n + 1), 2 * (n + 1)))
+    g = np.zeros(2 * (n + 1))
+    H[:2, :2] += Wp
+    g[:2] += Wp @ m0
+    for k, uk in enumerate(u, start=1):  # R^T (x_k - x_{k-1}) = u_k
+        A = np.zeros((2, 2 * (n + 1)))
+        A[:, 2 * k - 2 : 2 * k] = -R.T
+        A[:, 2 * k : 2 * k + 2] = R.T
+        H += A.T @ Wq @ A
+        g += A.T @ Wq @ uk[:2]
+    cov = np.linalg.inv(H)
+    return (cov @ g).reshape(-1, 2), cov
+
+
+def _world_joint(est: SlidingWindowSmoother, ks: list[int]) -> np.ndarray:
+    """The window's joint marginal covariance of positions ks, world frame."""
+    m = gtsam.Marginals(est.graph, est.values)
+    J = m.jointMarginalCovariance([X(k) for k in ks]).fullMatrix()
+    A = np.zeros((3 * len(ks), 3 * len(ks)))  # blockdiag(R(theta_k), 1): body -> world
+    for i, k in enumerate(ks):
+        th = est.values.atPose2(X(k)).theta()
+        A[3 * i : 3 * i + 2, 3 * i : 3 * i + 2] = [[math.cos(th), -math.sin(th)],
+                                                   [math.sin(th), math.cos(th)]]
+        A[3 * i + 2, 3 * i + 2] = 1.0
+    W = A @ J @ A.T
+    xy = np.concatenate([[3 * i, 3 * i + 1] for i in range(len(ks))])
+    return W[np.ix_(xy, xy)]
+
+
+@pytest.mark.parametrize("lin", ["first-estimate", "fej"])
+def test_linear_window_is_the_exact_marginal_of_the_full_graph(lin):
+    n, lag = 25, 5.0
+    sc = _chain(n, seed=4)
+    est = SlidingWindowSmoother(SlidingWindowConfig(lag_s=lag, marginal_linearization=lin))
+    run = run_estimator(est, sc)
+    assert run.ok, run.message
+    window = list(est.window)
+    assert window == list(range(n - 5, n + 1))  # t_j >= t_n - lag
+    mean, cov = _least_squares(sc.prior_mean[:2], sc.odometry)
+    # the window's estimate and joint covariance: the full solution, marginalised
+    np.testing.assert_allclose(run.final.poses[window, :2], mean[window], atol=1e-9)
+    xy = np.concatenate([[2 * k, 2 * k + 1] for k in window])
+    np.testing.assert_allclose(_world_joint(est, window), cov[np.ix_(xy, xy)], atol=1e-9)
+    np.testing.assert_allclose(run.final.pose_covs[-1, :2, :2], cov[-2:, -2:], atol=1e-9)
+    # every online estimate is the filter's: the full solution of the graph up to k
+    for k in (1, 6, 7, 13, n):
+        m_k, c_k = _least_squares(sc.prior_mean[:2], sc.odometry[:k])
+        np.testing.assert_allclose(run.online_poses[k, :2], m_k[-1], atol=1e-9)
+        np.testing.assert_allclose(run.online_covs[k, :2, :2], c_k[-2:, -2:], atol=1e-9)
+    # a pose that left keeps its estimate from the last step it was inside (step j + 5)
+    j = 8
+    m_j, c_j = _least_squares(sc.prior_mean[:2], sc.odometry[: j + 5])
+    np.testing.assert_allclose(run.final.poses[j, :2], m_j[j], atol=1e-9)
+    np.testing.assert_allclose(run.final.pose_covs[j, :2, :2], c_j[2 * j : 2 * j + 2,
+                                                                    2 * j : 2 * j + 2], atol=1e-9)
+    assert run.final.counters["marginalized_poses"] == n + 1 - len(window)
+
+
+def test_linear_window_longer_than_run_equals_isam2():
+    sc = _chain(25, seed=5)
+    a = run_estimator(SlidingWindowSmoother(SlidingWindowConfig(lag_s=1e6)), sc)
+    b = run_estimator(ISAM2Smoother(ISAM2Config(final_updates=0)), sc)
+    assert a.ok and b.ok
+    np.testing.assert_allclose(a.online_poses, b.online_poses, atol=1e-9)
+    np.testing.assert_allclose(a.online_covs, b.online_covs, atol=1e-9)
+    np.testing.assert_allclose(a.final.poses, b.final.poses, atol=1e-9)
+    np.testing.assert_allclose(a.final.pose_covs, b.final.pose_covs, atol=1e-9)
+    assert a.final.counters["marginalized_poses"] == 0
+
+
+@pytest.fixture(scope="module")
+def loop() -> Scenario:
+    return loop_scenario(150, seed=7, n_landmarks=40, steps_per_lap=100, spurious_rate=0.2)
+
+
+def test_window_longer_than_run_equals_converged_isam2_on_the_loop(loop):
+    """Nonlinear: the sliding window converges each step (Gauss-Newton to 1e-10); iSAM2
+    relinearising every variable with three updates per step comes within ~1.5e-5 of it (its
+    own distance to a batch solve of the truncated graph, test_gtsam_smoothers)."""
+    cfg = SlidingWindowConfig(lag_s=1e6, max_iterations=20, delta_tol=1e-10)
+    a = run_estimator(SlidingWindowSmoother(cfg), loop)
+    exact = ISAM2Config(relinearize_threshold=0.0, wildfire_threshold=0.0, step_updates=3,
+                        final_updates=0)
+    b = run_estimator(ISAM2Smoother(exact), loop)
+    assert a.ok and b.ok
+    np.testing.assert_allclose(a.online_poses, b.online_poses, atol=5e-5)
+    np.testing.assert_allclose(a.online_covs, b.online_covs, atol=2e-4 * np.nanmax(b.online_covs))
+    np.testing.assert_allclose(a.final.landmarks, b.final.landmarks, atol=5e-5)
+    assert a.final.counters["marginalized_poses"] == 0
+
+
+def test_schur_complement_equals_gtsam_elimination(loop):
+    """Our dense Schur complement and GTSAM's sparse elimination of the same Markov blanket at
+    the same linearisation point give the same marginal (H, g) on the separator."""
+    est = SlidingWindowSmoother(SlidingWindowConfig(lag_s=8.0))
+    est.reset(loop.info(), RNG)
+    for step in loop.steps():
+        est.step(step)
+        if step.k == 60:
+            break
+    factors = [est.graph.at(i) for i in range(est.graph.size()) if est.graph.at(i) is not None]
+    elim = [X(j) for j in list(est.window)[:3]]  # three poses at once, prior included
+    blanket = touching(factors, elim)
+    assert any(isinstance(f, gtsam.LinearContainerFactor) for f in blanket)
+    sep = separator(blanket, elim)
+    assert len(sep) > 5  # the next pose and the landmarks those poses saw
+    dense = information(linearize(blanket, est.values), elim + sep)
+    ours = schur_marginal(dense, elim)
+    prior = marginalize(blanket, est.values, elim, "test")
+    theirs = information(linearize(prior, est.values), sep)
+    scale = np.abs(ours.H).max()
+    np.testing.assert_allclose(theirs.H, ours.H, atol=1e-9 * scale)
+    np.testing.assert_allclose(theirs.g, ours.g, atol=1e-9 * max(np.abs(ours.g).max(), 1.0))
+    assert np.linalg.eigvalsh(ours.H)[0] > 0.0
+
+
+def test_keeps_every_landmark_and_tracks_like_fixed_lag(loop):
+    sw = run_estimator(SlidingWindowSmoother(SlidingWindowConfig(lag_s=5.0)), loop)
+    fl = run_estimator(registry.make("fixed-lag", {"lag_s": 5.0}), loop)
+    assert sw.ok and fl.ok, (sw.message, fl.message)
+    o = loop.observations
+    observed = sorted(set(o.landmark_id.tolist()) - {-1})
+    np.testing.assert_array_equal(sw.final.landmark_ids, observed)
+    assert sw.final.counters["window_poses"] == 6
+    assert np.all(np.isfinite(sw.final.pose_covs)) and np.all(np.isfinite(sw.final.landmark_covs))
+    err = {n: np.hypot(*(r.online_poses[:, :2] - loop.poses_true[:, :2]).T).mean()
+           for n, r in (("sw", sw), ("fl", fl))}
+    dr = geo.compose_many(loop.prior_mean, loop.odometry)
+    err_dr = np.hypot(*(dr[:, :2] - loop.poses_true[:, :2]).T).mean()
+    assert err["sw"] < 0.25 * err_dr
+    assert abs(err["sw"] - err["fl"]) < 0.2 * err["fl"]
+    # chi2 of the whole graph at the final estimate: the data are fitted
+    c = sw.final.counters
+    assert 0.5 < c["chi2"] / c["chi2_dof"] < 1.5
+    np.testing.assert_allclose(sw.final.poses[-1], sw.online_poses[-1], atol=1e-12)
+
+
+def test_window_by_pose_count(loop):
+    est = SlidingWindowSmoother(SlidingWindowConfig(window_poses=4))
+    run = run_estimator(est, loop)
+    assert run.ok, run.message
+    assert list(est.window) == [147, 148, 149, 150]
+    assert run.final.counters["marginalized_poses"] == 147
+    traj = est.trajectory()
+    assert traj.shape == (151, 3) and np.all(np.isfinite(traj))
+
+
+def test_options_are_validated_and_registered():
+    assert isinstance(registry.make("sliding-window", {"lag_s": 3}), SlidingWindowSmoother)
+    spec = registry.get("sliding-window")
+    assert spec.family == "smoother" and spec.phases == ("online", "final")
+    with pytest.raises(OptionError, match="lag_s"):
+        SlidingWindowConfig(lag_s=math.inf)
+    with pytest.raises(OptionError, match="marginal_linearization"):
+        registry.make_config("sliding-window", {"marginal_linearization": "latest"})
+    with pytest.raises(OptionError, match="max_iterations"):
+        SlidingWindowConfig(max_iterations=0)
+
+
+def test_bad_input_is_a_failed_run_naming_the_step(loop):
+    bad = loop.odometry.copy()
+    bad[20, 0] = np.nan
+    run = run_estimator(SlidingWindowSmoother(), dataclasses.replace(loop, odometry=bad))
+    assert run.status == "failed" and run.failed_step == 21
+    assert "step 21" in run.message and "odometry" in run.message
+
+
+def test_gtsam_fixed_lag_is_the_other_one():
+    """The two fixed-lag smoothers are different classes behind different names."""
+    assert registry.get("fixed-lag").cls is FixedLagSmoother
+    assert registry.get("sliding-window").cls is SlidingWindowSmoother
