@@ -15,8 +15,12 @@ nothing in them is typed by hand). It holds
   ``setup`` (seeds, root seed, scenario and estimator names);
 * ``versions``: the reference run's package versions; ``reference_run``: where it came from.
 
-``check`` refuses (:class:`~slamcmp.UsageError`, exit 2) a run whose configuration digest
-differs, with one line from :func:`config_difference`.
+``check`` refuses (:class:`~slamcmp.UsageError`, exit 2) a run whose configuration differs,
+with one line from :func:`config_difference`. A run of PART of the suite (``--scenario`` /
+``--estimator``) is not a different configuration: every entry it has equals the baseline's,
+and it is checked on the baseline rows of what it ran (:func:`part_of`). The order of the
+scenarios and estimators does not count (the digest sorts them by name), so the baseline of a
+suite can be grown by merging the rows of a run of its new estimator (:func:`merge`).
 """
 
 from __future__ import annotations
@@ -107,13 +111,38 @@ class Baseline:
 
 
 def _digestible(config: dict[str, Any]) -> dict[str, Any]:
-    """``config`` without its descriptive texts (they do not change any number)."""
+    """``config`` without its descriptive texts (they do not change any number), its scenario
+    and estimator entries sorted by name (their order does not change any number either)."""
     out = copy.deepcopy(config)
     out.pop("summary", None)
     for recipe in (out.get("recipes") or {}).values():
         if isinstance(recipe, dict):
             recipe.pop("purpose", None)
+    for key in ("scenarios", "estimators"):
+        if isinstance(out.get(key), list):
+            out[key] = sorted(out[key], key=lambda e: str(e.get("name")) if isinstance(e, dict)
+                              else str(e))
     return out
+
+
+def restrict(config: dict[str, Any], scenarios: set[str], estimators: set[str]) -> dict[str, Any]:
+    """``config`` with only the named scenarios (and their recipes) and estimators."""
+    out = copy.deepcopy(config)
+    out["scenarios"] = [s for s in out.get("scenarios") or [] if s.get("name") in scenarios]
+    out["estimators"] = [e for e in out.get("estimators") or [] if e.get("name") in estimators]
+    out["recipes"] = {k: v for k, v in (out.get("recipes") or {}).items() if k in scenarios}
+    return out
+
+
+def names_of(config: dict[str, Any]) -> tuple[set[str], set[str]]:
+    """(scenario names, estimator names) of a configuration."""
+    return ({str(s.get("name")) for s in config.get("scenarios") or []},
+            {str(e.get("name")) for e in config.get("estimators") or []})
+
+
+def part_of(run: dict[str, Any], base: dict[str, Any]) -> bool:
+    """Whether the run covers only part of the baseline's scenarios or estimators."""
+    return names_of(run) != names_of(base)
 
 
 def config_digest(config: dict[str, Any]) -> str:
@@ -172,20 +201,22 @@ def _by_name(items: Any) -> dict[str, dict[str, Any]]:
 
 def _names_text(kind: str, run: list[str], base: list[str]) -> str | None:
     extra = [n for n in run if n not in base]
-    gone = [n for n in base if n not in run]
     if extra:
         return f"{kind} {extra[0]} is not in the baseline (baseline {kind}s: {', '.join(base)})"
-    if gone:
-        return f"run has no {kind} {gone[0]} (run {kind}s: {', '.join(run) or 'none'})"
-    if run != base:
-        return f"{kind}s are in another order: run {', '.join(run)}, baseline {', '.join(base)}"
     return None
 
 
 def config_difference(run: dict[str, Any], base: dict[str, Any]) -> str | None:
     """One line saying how a run's configuration differs from the baseline's (run value
-    first), or None when their digests agree."""
+    first), or None when they agree on everything the run has (a run of part of the suite
+    agrees; see the module docstring)."""
     if config_digest(run) == config_digest(base):
+        return None
+    run_sc, run_est = names_of(run)
+    base_sc, base_est = names_of(base)
+    if run_sc <= base_sc and run_est <= base_est and config_digest(run) == config_digest(
+        restrict(base, run_sc, run_est)
+    ):
         return None
     if run.get("name") != base.get("name"):
         return f"run is of suite {run.get('name')}, baseline of suite {base.get('name')}"
@@ -214,6 +245,8 @@ def config_difference(run: dict[str, Any], base: dict[str, Any]) -> str | None:
         a, b = _digestible({"recipes": {name: run_rec.get(name)}}), _digestible(
             {"recipes": {name: base_rec.get(name)}}
         )
+        if name not in run_rec:
+            continue  # not run: a run of part of the suite
         text = _diff_text(
             f"scenario {name} recipe", a["recipes"][name], b["recipes"][name], "differs"
         )
@@ -222,8 +255,55 @@ def config_difference(run: dict[str, Any], base: dict[str, Any]) -> str | None:
     text = _diff_text("metric options", run.get("metrics") or {}, base.get("metrics") or {})
     if text:
         return text
-    text = _diff_text("configurations", _digestible(run), _digestible(base))
-    return text or f"configuration digest {config_digest(run)} vs {config_digest(base)}"
+    restricted = restrict(base, run_sc, run_est)
+    text = _diff_text("configurations", _digestible(run), _digestible(restricted))
+    return text or f"configuration digest {config_digest(run)} vs {config_digest(restricted)}"
+
+
+def merge(old: Baseline, new: Baseline) -> Baseline:
+    """``old`` grown by ``new``, a baseline of a run of part of the same suite: the union of
+    their scenarios and estimators (``new``'s entries where both have one), ``new``'s rows for
+    every (scenario, estimator) it ran, ``old``'s for the others. UsageError when the two differ
+    on anything they share (seeds, root seed, metric options, a common entry)."""
+    if old.suite != new.suite:
+        raise UsageError(f"cannot merge a run of suite {new.suite} into the baseline of "
+                         f"{old.suite}")
+    new_sc, new_est = names_of(new.config)
+    old_sc, old_est = names_of(old.config)
+    shared = restrict(old.config, new_sc & old_sc, new_est & old_est)
+    mine = restrict(new.config, new_sc & old_sc, new_est & old_est)
+    for cfg in (shared, mine):
+        cfg.pop("name", None)
+    if config_digest(shared) != config_digest(mine):
+        raise UsageError(f"cannot merge into the baseline {old.source or old.suite}: "
+                         f"{config_difference(mine, shared)}")
+    if new.timing_reference != old.timing_reference:
+        raise UsageError(
+            f"cannot merge into the baseline {old.source or old.suite}: its timings are ratios "
+            f"to {old.timing_reference}, so the merged run must run {old.timing_reference} as "
+            f"its first estimator (it runs {new.timing_reference} first)"
+        )
+    config = copy.deepcopy(old.config)
+    by_name = {str(e.get("name")): e for e in config.get("estimators") or []}
+    by_name.update({str(e.get("name")): e for e in new.config.get("estimators") or []})
+    config["estimators"] = list(by_name.values())
+    sc_by_name = {str(e.get("name")): e for e in config.get("scenarios") or []}
+    sc_by_name.update({str(e.get("name")): e for e in new.config.get("scenarios") or []})
+    config["scenarios"] = list(sc_by_name.values())
+    config["recipes"] = {**(config.get("recipes") or {}), **(new.config.get("recipes") or {})}
+    replaced = {(r.scenario, r.estimator) for r in new.rows}
+    rows = tuple(r for r in old.rows if (r.scenario, r.estimator) not in replaced) + new.rows
+    rows = tuple(sorted(rows, key=lambda r: (r.scenario, r.estimator, r.metric, r.phase,
+                                             r.ratio_to or "")))
+    return Baseline(
+        suite=old.suite,
+        config_digest=config_digest(config),
+        config=config,
+        versions=new.versions,
+        timing_reference=old.timing_reference,
+        rows=rows,
+        reference_run={"merged": [old.reference_run, new.reference_run]},
+    )
 
 
 # --------------------------------------------------------------------------- making one

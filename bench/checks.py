@@ -34,9 +34,12 @@ from slamcmp.baseline import (
     config_difference,
     load_baseline,
     make_baseline,
+    names_of,
     packaged_path,
+    part_of,
     write_baseline,
 )
+from slamcmp.baseline import merge as merge_baselines
 from slamcmp.metrics import consistency as cons
 from slamcmp.metrics.summary import representative_value
 from slamcmp.rules import Chi2Rule, FindingRule, RatioRule, Rules, VerdictRule, applies, load_rules
@@ -293,12 +296,22 @@ def _finding_results(run: _Run, f: FindingRule, suite: str) -> list[Result]:
 
 
 def evaluate_rules(
-    df: pd.DataFrame, baseline: Baseline, rules: Rules, *, suite: str, alpha: float
+    df: pd.DataFrame, baseline: Baseline, rules: Rules, *, suite: str, alpha: float,
+    ran: tuple[set[str], set[str]] | None = None,
 ) -> list[Result]:
-    """Every rule on every baseline row it reads, then the findings of ``suite``."""
+    """Every rule on every baseline row it reads, then the findings of ``suite``.
+
+    ``ran``: (scenarios, estimators) of a run of part of the suite; rows and findings about
+    anything else are not evaluated (None: the whole baseline)."""
     run = _Run(df)
     results: list[Result] = []
+
+    def covered(scenario: str, *estimators: str | None) -> bool:
+        return ran is None or (scenario in ran[0] and all(e in ran[1] for e in estimators if e))
+
     for row in baseline.rows:
+        if not covered(row.scenario, row.estimator, row.ratio_to):
+            continue
         for rule in rules.baseline_rules():
             if not applies(rule, row.metric, row.phase):
                 continue
@@ -314,7 +327,7 @@ def evaluate_rules(
             else:
                 results.append(_verdict_result(run, row, rule, suite))
     for f in rules.finding:
-        if f.suite == suite:
+        if f.suite == suite and covered(f.scenario, f.estimator, f.relative_to):
             results += _finding_results(run, f, suite)
     return results
 
@@ -386,13 +399,20 @@ def check(
     the_rules = load_rules(rules)
     df = store.load_metrics(run_dir)
     alpha = (config.get("metrics") or {}).get("alpha", DEFAULT_ALPHA)
-    results = evaluate_rules(df, base, the_rules, suite=suite, alpha=float(alpha))
+    ran = names_of(config) if part_of(config, base.config) else None
+    results = evaluate_rules(df, base, the_rules, suite=suite, alpha=float(alpha), ran=ran)
+    notes = _version_notes(base, manifest)
+    if ran is not None:
+        all_sc, all_est = names_of(base.config)
+        notes += (
+            f"a run of part of the suite: checked {len(ran[0])} of {len(all_sc)} scenarios and "
+            f"{len(ran[1])} of {len(all_est)} estimators ({', '.join(sorted(ran[1]))})",
+        )
     n_failed, n_trials = _failed_trials(run_dir, manifest)
     rate = n_failed / n_trials if n_trials else 1.0
     outcome = CheckOutcome(
         suite, tuple(results), rate, the_rules.max_failure_rate, n_trials, n_failed,
-        baseline_file=base.source, config_digest=base.config_digest,
-        notes=_version_notes(base, manifest),
+        baseline_file=base.source, config_digest=base.config_digest, notes=notes,
     )
     store.write_json(run_dir / "check.json", outcome.to_dict())
     store.atomic_write_text(summary_path or run_dir / "check.md", outcome.markdown())
@@ -404,10 +424,12 @@ def check(
 
 
 def rebaseline(
-    run_dir: Path, *, out: Path | None = None, rules: Path | None = None
+    run_dir: Path, *, out: Path | None = None, rules: Path | None = None, merge: bool = False
 ) -> tuple[Path, Baseline]:
     """Write the baseline of the run's suite from this run: to ``out``, or (a packaged suite
-    only) to ``bench/baselines/<suite>.json``. Refused when too many trials failed."""
+    only) to ``bench/baselines/<suite>.json``. Refused when too many trials failed. ``merge``:
+    grow the existing baseline at that path by this run (of part of the suite, for example a
+    new estimator beside the suite's timing reference) instead of replacing it."""
     from slamcmp.config import suite_names
 
     run_dir = Path(run_dir)
@@ -428,5 +450,9 @@ def rebaseline(
         )
     made = make_baseline(run_dir, the_rules)
     path = Path(out) if out is not None else packaged_path(suite)
+    if merge:
+        if not path.is_file():
+            raise UsageError(f"--merge: no baseline at {path} to merge into")
+        made = merge_baselines(dataclasses.replace(load_baseline(path), source=str(path)), made)
     write_baseline(path, made)
     return path, made

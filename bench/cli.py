@@ -188,6 +188,11 @@ def _add_check(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--rebaseline", action="store_true", help="write the baseline of DIR's suite from DIR"
     )
+    p.add_argument(
+        "--merge", action="store_true",
+        help="with --rebaseline: grow the existing baseline by DIR, a run of part of the suite "
+        "(e.g. a new estimator beside the suite's first one) instead of replacing it",
+    )
     p.add_argument("--summary", type=Path, help="markdown summary path (default DIR/check.md)")
     p.set_defaults(func=_cmd_check)
 
@@ -195,10 +200,13 @@ def _add_check(sub: argparse._SubParsersAction) -> None:
 def _cmd_check(args: argparse.Namespace) -> int:
     from slamcmp import checks
 
+    if args.merge and not args.rebaseline:
+        raise UsageError("--merge goes with --rebaseline")
     if args.rebaseline:
         if args.summary is not None:
             raise UsageError("--summary has no effect with --rebaseline")
-        path, made = checks.rebaseline(args.dir, out=args.baseline, rules=args.rules)
+        path, made = checks.rebaseline(args.dir, out=args.baseline, rules=args.rules,
+                                       merge=args.merge)
         print(
             f"wrote {path}: baseline of suite {made.suite} ({len(made.rows)} rows, "
             f"{made.config_digest[:19]}) from {args.dir}"
@@ -229,8 +237,9 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 def _add_perf(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("perf", help="print cost figures (not a timed test)")
-    p.add_argument("target", choices=["ekf", "gtsam"])
-    p.add_argument("--sizes", help="comma-separated sizes (landmarks for ekf, steps for gtsam)")
+    p.add_argument("target", choices=["ekf", "gtsam", "mcl", "grid"])
+    p.add_argument("--sizes", help="comma-separated sizes (landmarks for ekf, steps for gtsam, "
+                   "particles for mcl, cell size in cm for grid)")
     p.add_argument("--repeat", type=int, default=0, help="repetitions per size (0 = automatic)")
     p.set_defaults(func=_cmd_perf)
 
@@ -246,10 +255,15 @@ def _cmd_perf(args: argparse.Namespace) -> int:
         from slamcmp.estimators import ekf_perf
 
         print(ekf_perf.report(sizes=sizes, repeat=args.repeat))
-    else:
+    elif args.target == "gtsam":
         from slamcmp.estimators import gtsam_perf
 
         print(gtsam_perf.report(sizes=sizes, repeat=args.repeat))
+    else:
+        from slamcmp.estimators import localization_perf as lp
+
+        report = lp.report_mcl if args.target == "mcl" else lp.report_grid
+        print(report(sizes=sizes, repeat=args.repeat))
     return 0
 
 

@@ -21,6 +21,20 @@ The recipe table (every key optional)::
     kidnap_step = 120        # step of the jump (kidnap only)
     kidnap_turn_deg = 180.0  # rotation of the rest of the path about the map centre
     kidnap_shift = [0.0, 0.0]  # m, then this world-frame shift
+    ids = "given"            # given | hidden: do the observations carry landmark ids?
+    holes = [20]             # indices of the layout's landmarks left out (world and map)
+
+Landmark ids (``ids``): with "given" every observation carries the id of the landmark it is of
+(the map's ids), so 2 landmarks in view fix the pose at once. With "hidden" the robot is told
+only that it saw *a* landmark: every observation has landmark_id -1 (the value a clutter
+detection has, so the robot cannot tell those apart either), and an estimator must match each
+observation to the map by likelihood. On a regular (symmetric) landmark grid that is what makes
+global localization and the kidnapped robot hard: every lattice translation and 90 deg turn of
+the pose explains a view equally well until the path reaches the edge of the grid. A whole
+regular grid keeps a rigid symmetry of its own (a half turn about its centre; a quarter turn
+when square) that no path can ever tell apart; ``holes`` takes landmarks out of the layout
+(the world and the map alike: indices in the layout's order, a grid row by row from (xmin,
+ymin)) so that only the lattice's local symmetry is left.
 
 The uniform global prior travels through ``ScenarioInfo`` as its two moments: mean = the box
 centre (heading 0), covariance diag(w^2/12, h^2/12, pi^2/3). :func:`uniform_prior_box` is the one
@@ -30,7 +44,8 @@ heading (pi / sqrt(3)) means "uniform over the box mean +- sqrt(3) sigma and eve
 Randomness and data: :func:`simulate_localization` draws exactly as
 :func:`slamcmp.datasets.simulate.simulate` (``rng.spawn(3)``: landmarks, odometry noise, sensor);
 a ``track`` or ``global`` scenario has the same odometry and observations as the recipe simulated
-without the table, and a kidnapped one the same landmarks and odometry.
+without the table (ids hidden: the same but for the ids), and a kidnapped one the same
+landmarks and odometry.
 """
 
 from __future__ import annotations
@@ -44,10 +59,11 @@ import numpy as np
 from slamcmp import InputError, validate
 from slamcmp import geometry as geo
 from slamcmp.datasets.recipe_tables import check_finite, error
-from slamcmp.datasets.types import FloatArray, KnownMap, Scenario
+from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, KnownMap, Scenario
 from slamcmp.validate import OptionError, enforce, invalid, option
 
 PROBLEMS = ("track", "global", "kidnap")
+IDS = ("given", "hidden")
 #: Standard deviation of a heading uniform on (-pi, pi].
 UNIFORM_HEADING_SIGMA = math.pi / math.sqrt(3.0)
 
@@ -56,13 +72,16 @@ UNIFORM_HEADING_SIGMA = math.pi / math.sqrt(3.0)
 class LocalizationSpec:
     """The ``[localization]`` table: problem (track | global | kidnap), margin [m] of the map
     extent, kidnap_step (1..N), kidnap_turn_deg [deg] about the map centre, kidnap_shift (2,)
-    [m] world frame."""
+    [m] world frame; ids "given" | "hidden"; holes: layout indices left out (module
+    docstring)."""
 
     problem: str = option("track", choices=PROBLEMS)
     margin: float = option(1.0, ge=0.0)
     kidnap_step: int = option(100, ge=1)
     kidnap_turn_deg: float = option(180.0, ge=-360.0, le=360.0)
     kidnap_shift: tuple[float, float] = option((0.0, 0.0))
+    ids: str = option("given", choices=IDS)
+    holes: tuple[int, ...] = option(())
 
     def check(self) -> None:
         check_finite(self)
@@ -71,6 +90,9 @@ class LocalizationSpec:
             for v in self.kidnap_shift
         ):
             raise invalid("kidnap_shift", list(self.kidnap_shift), "must be [dx, dy] in metres")
+        if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                   for v in self.holes) or len(set(self.holes)) != len(self.holes):
+            raise invalid("holes", list(self.holes), "must be distinct landmark indices >= 0")
 
     def __post_init__(self) -> None:
         enforce(self)
@@ -83,19 +105,21 @@ def localization_from_dict(d: Any, source: str, steps: int) -> LocalizationSpec:
     if not isinstance(d, dict):
         raise OptionError(f"{source}: must be a table, got {d!r}")
     spec = validate.build(LocalizationSpec, d, source)
-    if spec.kidnap_step > steps:
+    if spec.problem == "kidnap" and spec.kidnap_step > steps:
         raise error(source, "kidnap_step", spec.kidnap_step, f"must be <= steps {steps}")
     extra = [k for k in d if k.startswith("kidnap")]
     if spec.problem != "kidnap" and extra:
         raise error(source, extra[0], d[extra[0]], "is only for problem 'kidnap'")
     return replace(spec, kidnap_shift=(float(spec.kidnap_shift[0]),
-                                       float(spec.kidnap_shift[1])))
+                                       float(spec.kidnap_shift[1])),
+                   holes=tuple(int(v) for v in spec.holes))
 
 
 def localization_to_dict(spec: LocalizationSpec) -> dict[str, Any]:
     """The table as plain data (``localization_from_dict`` of it gives ``spec`` back); the
     kidnap options only for problem "kidnap"."""
-    out: dict[str, Any] = {"problem": spec.problem, "margin": spec.margin}
+    out: dict[str, Any] = {"problem": spec.problem, "margin": spec.margin, "ids": spec.ids,
+                           "holes": list(spec.holes)}
     if spec.problem == "kidnap":
         out.update(kidnap_step=spec.kidnap_step, kidnap_turn_deg=spec.kidnap_turn_deg,
                    kidnap_shift=list(spec.kidnap_shift))
@@ -170,6 +194,12 @@ def simulate_localization(
     u_true = trajectories.increments(track, recipe.speed * recipe.dt, recipe.steps)
     driven = geo.compose_many(track.start, u_true)
     L = sim.place_landmarks(recipe.landmarks, track, driven, lm_rng, recipe.sensor.max_range)
+    if spec.holes:
+        bad = [h for h in spec.holes if h >= L.shape[0]]
+        if bad:
+            raise InputError(f"recipe {recipe.name!r}: [localization] holes {bad[0]} is not a "
+                             f"landmark of the layout (it has {L.shape[0]})")
+        L = np.delete(L, list(spec.holes), axis=0)
     if L.shape[0] == 0:
         raise InputError(f"recipe {recipe.name!r}: a localization problem needs landmarks")
     ids = np.arange(L.shape[0], dtype=np.int64)
@@ -180,6 +210,8 @@ def simulate_localization(
     odometry, odometry_cov = sim.noisy_odometry(u_true, recipe.odometry, odo_rng)
     sensor = recipe.sensor.spec()
     obs = sim.observe(poses, L, events, sensor, obs_rng)
+    if spec.ids == "hidden":
+        obs = replace(obs, landmark_id=np.full(len(obs), SPURIOUS_ID, dtype=np.int64))
     if spec.problem == "global":
         prior_mean, prior_cov = uniform_prior(box)
     else:

@@ -74,6 +74,11 @@ from pathlib import Path
 from typing import Any
 
 from slamcmp import InputError, validate
+from slamcmp.datasets.localization import (
+    LocalizationSpec,
+    localization_from_dict,
+    localization_to_dict,
+)
 from slamcmp.datasets.recipe_tables import (
     KIND_PARAMS,
     LAYOUT_PARAMS,
@@ -88,11 +93,6 @@ from slamcmp.datasets.recipe_tables import (
     build_table,
     check_finite,
     error,
-)
-from slamcmp.datasets.localization import (
-    LocalizationSpec,
-    localization_from_dict,
-    localization_to_dict,
 )
 from slamcmp.datasets.types import OdometryNoise
 from slamcmp.validate import OptionError, option

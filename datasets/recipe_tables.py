@@ -40,6 +40,8 @@ KIND_PARAMS: dict[str, dict[str, Any]] = {
     },
     "manhattan": {"route": ((0, 0), (2, 0), (2, 2), (0, 2)), "block": 12.0, "corner_radius": 2.0},
 }
+# Landmark stress parameters every layout takes.
+STRESS_LANDMARK_PARAMS = ("ambiguous_pairs", "ambiguous_separation")
 # Parameters of each landmark layout and their defaults (count xor density).
 LAYOUT_PARAMS: dict[str, dict[str, Any]] = {
     "uniform": {"count": 60, "density": None, "region": None, "margin": 5.0},
@@ -106,13 +108,16 @@ def _floats(name: str, v: Any, n: int, form: str) -> tuple[float, ...]:
     return tuple(float(_number(name, x, integer=False)) for x in v)
 
 
-def _only_params_of(obj: Any, selector: str, params_of: dict[str, dict[str, Any]]) -> None:
-    """Invalid for a field set (not None) that is not a parameter of the selected variant."""
+def _only_params_of(obj: Any, selector: str, params_of: dict[str, dict[str, Any]],
+                    common: tuple[str, ...] = ()) -> None:
+    """Invalid for a field set (not None) that is not a parameter of the selected variant
+    (``common``: fields every variant takes)."""
     choice = getattr(obj, selector)
     params = params_of[choice]
     for f in fields(obj):
         v = getattr(obj, f.name)
-        if f.name != selector and f.name not in params and v is not None:
+        if f.name != selector and f.name not in params and f.name not in common \
+                and v is not None:
             raise invalid(
                 f.name, _plain(v),
                 f"is not a parameter of {selector} {choice!r} (its parameters: "
@@ -185,6 +190,10 @@ class LandmarkSpec:
     count, or density (per metre of path for band, per m^2 for uniform); region (xmin, xmax,
     ymin, ymax) [m] or None for the path's bounding box grown by margin [m]; min_offset and
     max_offset [m] beside the path (band); spacing [m] (grid).
+
+    Stress (any layout): ambiguous_pairs landmarks (the first ones placed) get a twin at
+    ambiguous_separation [m] (default 0.25) in a uniformly drawn direction, appended after
+    the layout's landmarks (ids M .. M + pairs - 1): pairs closer than a few sensor sigmas.
     """
 
     layout: str = option("band", choices=tuple(LAYOUT_PARAMS))
@@ -195,6 +204,8 @@ class LandmarkSpec:
     min_offset: float | None = option(None, ge=0.0)
     max_offset: float | None = option(None, gt=0.0)
     spacing: float | None = option(None, gt=0.0)
+    ambiguous_pairs: int | None = option(None, ge=0)
+    ambiguous_separation: float | None = option(None, gt=0.0)
 
     def __post_init__(self) -> None:
         if self.region is not None:
@@ -203,7 +214,7 @@ class LandmarkSpec:
 
     def check(self) -> None:
         check_finite(self)
-        _only_params_of(self, "layout", LAYOUT_PARAMS)
+        _only_params_of(self, "layout", LAYOUT_PARAMS, STRESS_LANDMARK_PARAMS)
         if self.count is not None and self.density is not None:
             raise invalid("density", self.density, "cannot be given with count (one or the other)")
         r = self.region
@@ -221,6 +232,10 @@ class SensorParams:
     max_range, min_range [m]; fov_deg: full field of view centred on the heading [deg];
     sigma_range [m], sigma_bearing [rad]; detection_prob per visible landmark per step;
     spurious_rate: mean clutter detections per step (Poisson).
+    Stress (outliers; not part of SensorSpec, an estimator is not told): outlier_id_rate, the
+    fraction of landmark observations reported with a wrong id (another landmark's, uniform);
+    outlier_gross_rate, the fraction reported with a gross error (range uniform in
+    [min_range, max_range], bearing uniform over the field of view), true id kept.
     """
 
     max_range: float = option(6.0, gt=0.0)
@@ -230,6 +245,8 @@ class SensorParams:
     sigma_bearing: float = option(0.02, gt=0.0, lt=math.pi)
     detection_prob: float = option(1.0, gt=0.0, le=1.0)
     spurious_rate: float = option(0.0, ge=0.0)
+    outlier_id_rate: float = option(0.0, ge=0.0, le=1.0)
+    outlier_gross_rate: float = option(0.0, ge=0.0, le=1.0)
 
     def check(self) -> None:
         check_finite(self)

@@ -18,9 +18,15 @@ Models (the recipe sets every parameter):
 * Prior: pose 0 is the true start pose; prior_cov = diag(sigma_xy^2, sigma_xy^2, sigma_theta^2).
 * Loop closures (ground truth, from the observations made): see :func:`closure_events`.
 
+* Stress (:func:`stress_landmarks`, :func:`stress_observations`; off by default): landmark
+  twins (``landmarks.ambiguous_pairs``), observations with a wrong id
+  (``sensor.outlier_id_rate``) or a gross error (``sensor.outlier_gross_rate``).
+
 Determinism: ``rng`` is split with ``rng.spawn(3)`` into three streams, used in a fixed order:
 landmarks, odometry noise, sensor. The same recipe and seed give bit-identical arrays in any
-process, and changing only the sensor leaves the landmarks and odometry noise unchanged.
+process, and changing only the sensor leaves the landmarks and odometry noise unchanged. The
+stress options draw from a fourth stream (``rng.spawn(1)`` after the three), so switching them
+on leaves every other draw unchanged.
 """
 
 from __future__ import annotations
@@ -51,7 +57,13 @@ def simulate(recipe: Recipe, rng: np.random.Generator, *, seed: int | None = Non
     """Simulate ``recipe`` with randomness from ``rng``; ``seed`` is only recorded.
 
     Returns a Scenario with N = recipe.steps steps, M landmarks, ground truth and closures.
+    A recipe with a ``[localization]`` table is a localization problem (known map, its own
+    prior, kidnapping): :func:`slamcmp.datasets.localization.simulate_localization`.
     """
+    if recipe.localization is not None:
+        from slamcmp.datasets.localization import simulate_localization
+
+        return simulate_localization(recipe, recipe.localization, rng, seed=seed)
     lm_rng, odo_rng, obs_rng = rng.spawn(3)
     track = recipe.trajectory.track()
     ds = recipe.speed * recipe.dt
@@ -59,6 +71,9 @@ def simulate(recipe: Recipe, rng: np.random.Generator, *, seed: int | None = Non
     poses = geo.compose_many(track.start, u_true)
 
     L = place_landmarks(recipe.landmarks, track, poses, lm_rng, recipe.sensor.max_range)
+    stress_rng = rng.spawn(1)[0] if _stressed(recipe) else None
+    if stress_rng is not None:
+        L = stress_landmarks(L, recipe.landmarks, stress_rng)
     ids = np.arange(L.shape[0], dtype=np.int64)
     events = tuple(
         LandmarkEvent(e.step, e.landmark_id, e.to) for e in recipe.landmark_events
@@ -73,6 +88,8 @@ def simulate(recipe: Recipe, rng: np.random.Generator, *, seed: int | None = Non
     odometry, odometry_cov = noisy_odometry(u_true, recipe.odometry, odo_rng)
     sensor = recipe.sensor.spec()
     obs = observe(poses, L, events, sensor, obs_rng)
+    if stress_rng is not None:
+        obs = stress_observations(obs, L.shape[0], recipe.sensor, stress_rng)
     closures = closure_events(obs, poses, recipe.closure)
 
     p = recipe.prior
@@ -95,6 +112,49 @@ def simulate(recipe: Recipe, rng: np.random.Generator, *, seed: int | None = Non
         recipe=recipe_to_dict(recipe),
         source="simulated",
     )
+
+
+def _stressed(recipe: Recipe) -> bool:
+    s, lm = recipe.sensor, recipe.landmarks
+    return bool(s.outlier_id_rate > 0 or s.outlier_gross_rate > 0 or (lm.ambiguous_pairs or 0))
+
+
+def stress_landmarks(L: FloatArray, spec: LandmarkSpec, rng: np.random.Generator) -> FloatArray:
+    """L (M, 2) with a twin of each of the first ``ambiguous_pairs`` landmarks appended, at
+    ``ambiguous_separation`` m (default 0.25) in a direction drawn uniformly: (M + p, 2)."""
+    p = int(spec.ambiguous_pairs or 0)
+    if p == 0:
+        return L
+    if p > L.shape[0]:
+        raise InputError(f"landmarks: ambiguous_pairs {p} exceeds the {L.shape[0]} landmarks "
+                         f"the layout placed")
+    sep = float(spec.ambiguous_separation or 0.25)
+    a = rng.uniform(-math.pi, math.pi, size=p)
+    twins = L[:p] + sep * np.column_stack([np.cos(a), np.sin(a)])
+    return np.vstack([L, twins])
+
+
+def stress_observations(obs: Observations, n_landmarks: int, sensor, rng: np.random.Generator
+                        ) -> Observations:
+    """Outliers among the landmark observations (id >= 0), drawn per row in order: a uniform
+    u1 (u1 < outlier_id_rate: the id becomes another landmark's, uniform), a uniform u2
+    (u2 < outlier_gross_rate: range uniform in [min_range, max_range], bearing uniform over
+    the field of view), then the replacement draws. Clutter rows are left alone."""
+    ids = obs.landmark_id.copy()
+    r = obs.range.copy()
+    b = obs.bearing.copy()
+    fov = math.radians(sensor.fov_deg)
+    for row in np.flatnonzero(ids >= 0):
+        u1, u2 = rng.random(2)
+        if u1 < sensor.outlier_id_rate and n_landmarks > 1:
+            other = int(rng.integers(n_landmarks - 1))
+            ids[row] = other + (other >= ids[row])
+        if u2 < sensor.outlier_gross_rate:
+            r[row] = rng.uniform(sensor.min_range, sensor.max_range)
+            b[row] = float(geo.wrap_angle((rng.random() - 0.5) * fov))
+    order = np.lexsort((ids, obs.step))  # rows stay sorted by step, then id (clutter first)
+    return Observations(step=obs.step[order], landmark_id=ids[order], range=r[order],
+                        bearing=b[order])
 
 
 def place_landmarks(

@@ -9,8 +9,8 @@ from Python, :meth:`EKFLocalization.set_map`.
 2. observation    z_i = [r, b] with R = diag(s_r^2, s_b^2)
 3. measurement prediction  z_hat_j = h(x', m_j), H_j = dh/dx (2x3) for each map landmark
 4. matching       v_ij = z_i - z_hat_j (bearing wrapped), S_ij = H_j P' H_j^T + R,
-                  d^2 = v^T S^-1 v <= chi2 gate; by dataset id ("known") or the nearest
-                  landmark by d^2 ("nn")
+                  d^2 = v^T S^-1 v <= chi2 gate; by dataset id ("known"), the nearest
+                  landmark by d^2 ("nn"), or the id when given and nn for id -1 ("auto")
 5. estimation     K = P H^T S^-1, x += K v, P = (I - K H) P (I - K H)^T + K R K^T (Joseph),
                   per observation ("sequential") or stacked ("stacked")
 """
@@ -32,11 +32,12 @@ from slamcmp.validate import enforce, option
 
 @dataclass(frozen=True)
 class EKFLocConfig:
-    """association "known" (dataset ids; -1 ignored) or "nn" (nearest map landmark by
-    Mahalanobis distance); gate_prob: chi-square probability of the gate (2 dof);
+    """association "known" (dataset ids; -1 ignored), "nn" (nearest map landmark by
+    Mahalanobis distance) or "auto" (the id where the data give one, nn for id -1: ids hidden,
+    or clutter); gate_prob: chi-square probability of the gate (2 dof);
     update "sequential" or "stacked"."""
 
-    association: str = option("known", choices=("known", "nn"))
+    association: str = option("known", choices=("known", "nn", "auto"))
     gate_prob: float = option(0.99, gt=0.0, lt=1.0)
     update: str = option("sequential", choices=("sequential", "stacked"))
 
@@ -159,6 +160,13 @@ class EKFLocalization:
     def _match(self, z: FloatArray, ids: np.ndarray) -> list[tuple[int, int]]:
         """Step 4 (pairing): (observation index, map index) pairs, before the gate."""
         pairs = []
+        if self.config.association == "auto":
+            for i, lid in enumerate(ids):
+                if int(lid) in self._index:
+                    pairs.append((i, self._index[int(lid)]))
+                else:
+                    pairs.append((i, self._nearest(z[i])))
+            return pairs
         if self.config.association == "known":
             for i, lid in enumerate(ids):
                 if int(lid) == SPURIOUS_ID:
@@ -168,15 +176,17 @@ class EKFLocalization:
                 else:
                     self._counters["unmatched"] += 1
             return pairs
-        for i in range(z.shape[0]):
-            best, best_d2 = -1, np.inf
-            for j in range(self._map.shape[0]):
-                H, v = self._measurement(j, z[i])
-                d2 = float(v @ np.linalg.solve(H @ self._P @ H.T + self._R, v))
-                if d2 < best_d2:
-                    best, best_d2 = j, d2
-            pairs.append((i, best))
-        return pairs
+        return [(i, self._nearest(z[i])) for i in range(z.shape[0])]
+
+    def _nearest(self, z: FloatArray) -> int:
+        """The map index of the landmark nearest to observation z by Mahalanobis distance."""
+        best, best_d2 = -1, np.inf
+        for j in range(self._map.shape[0]):
+            H, v = self._measurement(j, z)
+            d2 = float(v @ np.linalg.solve(H @ self._P @ H.T + self._R, v))
+            if d2 < best_d2:
+                best, best_d2 = j, d2
+        return best
 
     def _update(self, H: FloatArray, v: FloatArray, R: FloatArray) -> float:
         """Step 5: K = P H^T S^-1; x += K v; P = (I - K H) P (I - K H)^T + K R K^T."""

@@ -15,8 +15,9 @@ SLAM with stochastic maps). Each step follows the lecture:
    landmark i], zero elsewhere;
 4. matching: v = z - z_hat (bearing wrapped), S = H P H^T + R, Mahalanobis d^2 = v^T S^-1 v
    against the chi-square gate; under known association (the dataset ids) the gate still runs
-   and its rejections are counted; under unknown association nearest neighbour by d^2, accepted
-   below the gate, a new landmark only beyond a second, larger threshold (Bailey's simulator);
+   and its rejections are counted; under unknown association (:mod:`.association`) nearest
+   neighbour by d^2 ("nn"), accepted below the gate, a new landmark only beyond a second, larger
+   threshold (Bailey's simulator), or joint compatibility branch and bound ("jcbb");
 5. estimation: K = P H^T S^-1, x += K v, and the Joseph form
        P' = (I - K H) P (I - K H)^T + K R K^T
    evaluated from the sparse structure of H: W = P H^T is two column blocks of P (O(n)), and
@@ -64,17 +65,16 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 import scipy.linalg.lapack
-from scipy.stats import chi2
 
 from slamcmp import EstimatorError
 from slamcmp import geometry as geo
-from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, ScenarioInfo, SensorSpec, Step
+from slamcmp.datasets.types import FloatArray, ScenarioInfo, SensorSpec, Step
+from slamcmp.estimators import association as da
 from slamcmp.estimators.base import Estimate, StepEstimate
 from slamcmp.estimators.ekf_linalg import sym_rank_update, symmetric_from_lower
 from slamcmp.estimators.registry import register
 from slamcmp.validate import enforce, invalid, option
 
-_ASSOCIATIONS = ("known", "nn")
 _UPDATES = ("sequential", "stacked")
 
 
@@ -82,12 +82,18 @@ _UPDATES = ("sequential", "stacked")
 class EKFConfig:
     """Options of the EKF-SLAM family (every field has a default).
 
-    association: "known" (the dataset's landmark ids; id -1 = spurious, ignored and counted)
-    or "nn" (nearest neighbour by Mahalanobis distance; the ids are not looked at).
-    gate_prob: chi-square probability of the acceptance gate (2 dof per observation).
-    new_landmark_prob: "nn" only; an observation starts a new landmark only when its smallest
-    Mahalanobis distance exceeds chi2.ppf(new_landmark_prob, 2); between the two thresholds it
-    is ambiguous and dropped (counted).
+    association: "known" (the dataset's landmark ids; id -1 = spurious, ignored and counted),
+    "nn" (nearest neighbour by Mahalanobis distance) or "jcbb" (joint compatibility branch
+    and bound); under "nn" and "jcbb" the ids are not looked at
+    (:mod:`slamcmp.estimators.association`).
+    gate_prob: chi-square probability of the acceptance gate (2 dof per observation; 2 per
+    pairing for the joint test of "jcbb").
+    new_landmark_prob: "nn" / "jcbb"; an observation starts a new landmark only when its
+    smallest Mahalanobis distance exceeds chi2.ppf(new_landmark_prob, 2); between the two
+    thresholds it is ambiguous and dropped (counted).
+    jcbb_max_nodes: the node bound of "jcbb" per step (beyond it the step falls back to "nn",
+    counted as jcbb_truncated); candidate_margin: "jcbb" considers the landmarks whose
+    estimate lies within max_range + candidate_margin metres of the robot.
     update: "sequential" (one update per observation) or "stacked" (one update per step).
     map_management: remove landmarks whose credibility c = 1 - exp(-(n_s/a - n_u/b)) falls
     below credibility_min (n_s: matched, n_u: predicted in view but not matched; a =
@@ -99,7 +105,7 @@ class EKFConfig:
     sensor (a sensitivity study, or the deliberately broken estimator of the tests).
     """
 
-    association: str = option("known", choices=_ASSOCIATIONS)
+    association: str = option("known", choices=da.METHODS)
     gate_prob: float = option(0.99, gt=0.0, lt=1.0)
     new_landmark_prob: float = option(0.99999, gt=0.0, lt=1.0)
     update: str = option("sequential", choices=_UPDATES)
@@ -110,6 +116,8 @@ class EKFConfig:
     visibility_margin: float = option(0.9, gt=0.0)
     initial_capacity: int = option(64, ge=1)
     measurement_noise_scale: float = option(1.0, gt=0.0)
+    jcbb_max_nodes: int = option(10000, ge=1)
+    candidate_margin: float = option(1.0, ge=0.0)
 
     def __post_init__(self) -> None:
         enforce(self)
@@ -155,8 +163,8 @@ class EKFSLAM:
         self._sensor: SensorSpec = info.sensor
         scale = self.config.measurement_noise_scale
         self._R = scale**2 * np.asarray(info.sensor.R, dtype=np.float64)
-        self._gate = float(chi2.ppf(self.config.gate_prob, 2))
-        self._gate_new = float(chi2.ppf(self.config.new_landmark_prob, 2))
+        self._thresholds = da.Thresholds(self.config.gate_prob, self.config.new_landmark_prob)
+        self._gate = self._thresholds.gate
         cap = 3 + 2 * self.config.initial_capacity
         self._x = np.zeros(cap)
         self._P = np.zeros((cap, cap))
@@ -174,6 +182,8 @@ class EKFSLAM:
         self._counters = dict.fromkeys(
             ("updates", "gated", "new", "spurious_ignored", "ambiguous", "removed",
              "duplicate_new"), 0)
+        if self.config.association == "jcbb":
+            self._counters.update(jcbb_nodes=0, jcbb_truncated=0)
         self._on_reset(info)
 
     def step(self, step: Step) -> StepEstimate:
@@ -305,35 +315,40 @@ class EKFSLAM:
         return nis, n_gated
 
     def _associate(self, z: FloatArray, ids: Any) -> tuple[list[tuple[int, int]], list[int]]:
-        """Step 4 (data association): (observation index, slot) pairs and new observations."""
-        matched: list[tuple[int, int]] = []
-        new: list[int] = []
-        if self.config.association == "known":
-            for j, lid in enumerate(ids):
-                lid = int(lid)
-                if lid == SPURIOUS_ID:
-                    self._counters["spurious_ignored"] += 1
-                elif lid in self._slot:
-                    matched.append((j, self._slot[lid]))
-                else:
-                    new.append(j)
+        """Step 4 (data association, :mod:`slamcmp.estimators.association`): (observation
+        index, slot) pairs and new observations."""
+        method = self.config.association
+        if method == "known":
+            matched, new, n_clutter = da.known(ids, self._slot)
+            self._counters["spurious_ignored"] += n_clutter
             return matched, new
-        # nearest neighbour by Mahalanobis distance, against the predicted state
+        # unknown association, against the predicted state
         if not self._labels or z.shape[0] == 0:
-            return matched, list(range(z.shape[0]))
-        zhat, Sinv = self._predicted_measurements()
-        for j in range(z.shape[0]):
-            v = z[j] - zhat
-            v[:, 1] = geo.wrap_angle(v[:, 1])
-            d2 = np.einsum("li,lij,lj->l", v, Sinv, v)
-            s = int(np.argmin(d2))
-            if d2[s] < self._gate:
-                matched.append((j, s))
-            elif d2[s] > self._gate_new:
-                new.append(j)
-            else:
-                self._counters["ambiguous"] += 1
-        return matched, new
+            return [], list(range(z.shape[0]))
+        if method == "nn":
+            zhat, Sinv = self._predicted_measurements()
+            d = da.nearest_neighbour(z, da.Prediction(zhat, Sinv), self._thresholds)
+            slots = list(range(len(self._labels)))
+        else:
+            slots, pred = self._joint_prediction()
+            d = da.jcbb(z, pred, self._thresholds, self.config.jcbb_max_nodes)
+            self._counters["jcbb_nodes"] += d.nodes
+            self._counters["jcbb_truncated"] += int(d.truncated)
+        self._counters["ambiguous"] += len(d.ambiguous)
+        return [(j, slots[c]) for j, c in d.matched], list(d.new)
+
+    def _joint_prediction(self) -> tuple[list[int], da.Prediction | None]:
+        """The slots of landmarks within sensor range (plus ``candidate_margin``) and their
+        joint prediction (the pose and their blocks of P) for the joint compatibility test."""
+        m, n = len(self._labels), self._n
+        L = self._x[3:n].reshape(m, 2)
+        slots = da.in_range(self._x[:3], L, self._sensor.max_range,
+                            self.config.candidate_margin).tolist()
+        if not slots:
+            return [], None
+        idx = np.concatenate([np.arange(3)] + [np.arange(3 + 2 * s, 5 + 2 * s) for s in slots])
+        P = symmetric_from_lower(self._P[:n, :n])[np.ix_(idx, idx)]
+        return slots, da.prediction(self._x[:3], L[slots], P, self._R)
 
     def _predicted_measurements(self) -> tuple[FloatArray, FloatArray]:
         """z_hat (m, 2) and S^-1 (m, 2, 2) for every mapped landmark (current Jacobians)."""

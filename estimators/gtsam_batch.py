@@ -4,10 +4,21 @@ and :func:`solve_graph` for graphs assembled by hand from the factor helpers.
 Levenberg-Marquardt reports no failure on an under-constrained graph and returns the initial
 values with error NaN on NaN input: :func:`solve_lm` checks observability before the solve
 (:func:`~slamcmp.estimators.gtsam_graph.check_constrained`) and finiteness and progress after.
+
+Association, gate and robust loss (:mod:`slamcmp.estimators.gtsam_frontend`): batch has no
+estimate before the end, so under "nn" / "jcbb" or with ``gate`` the decisions are made online
+by an inner iSAM2 with the same front end (its graph is the one solved, its estimate the
+initial values). ``optimizer = "gnc"``: graduated non-convexity (GTSAM's GncLMOptimizer, the
+truncated-least-squares loss with the chi2 ``gate_prob`` inlier threshold) with the prior and
+odometry factors known inliers; landmark factors it weights below 0.5 are outliers, dropped
+before the marginals, and their observations get association -1 in ``Estimate.associations``
+(a landmark left without an inlier keeps its factors). Registered variants: ``batch-robust``
+(Cauchy loss), ``batch-gnc``, ``batch-nn``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -16,8 +27,11 @@ import gtsam
 import numpy as np
 
 from slamcmp import EstimatorError
+from slamcmp import geometry as geo
 from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
+from slamcmp.estimators import association as da
 from slamcmp.estimators.base import Estimate, StepEstimate
+from slamcmp.estimators.gtsam_frontend import ROBUST_LOSSES, FrontEndOptions
 from slamcmp.estimators.gtsam_graph import (
     GraphBuilder,
     check_constrained,
@@ -36,8 +50,9 @@ from slamcmp.validate import enforce, invalid, option
 
 
 @dataclass(frozen=True)
-class BatchConfig:
-    """Options of :class:`BatchLM`.
+class BatchConfig(FrontEndOptions):
+    """Options of :class:`BatchLM` (association, gate and robust loss:
+    :class:`~slamcmp.estimators.gtsam_frontend.FrontEndOptions`; optimizer "lm" or "gnc").
 
     max_iterations (>= 1), relative_error_tol (>= 0), absolute_error_tol (>= 0): LM's stopping
     rules (GTSAM's); lambda_initial (> 0, at most lambda_upper_bound), lambda_factor (> 1),
@@ -55,11 +70,13 @@ class BatchConfig:
     lambda_upper_bound: float = option(1e5, gt=0.0)
     init: str = option("odometry", choices=("odometry", "isam2"))
     compute_covariance: bool = option(True)
+    optimizer: str = option("lm", choices=("lm", "gnc"))
 
     def __post_init__(self) -> None:
         enforce(self)  # the declared constraints and check(), also when built directly
 
     def check(self) -> None:
+        super().check()
         if self.lambda_initial > self.lambda_upper_bound:
             raise invalid(
                 "lambda_initial",
@@ -197,9 +214,30 @@ class BatchLM:
         self.dead_reckoning: list[FloatArray] = [np.asarray(info.prior_mean, dtype=np.float64)]
         self.steps: list[Step] = []
         self._given = None
+        self.assoc: list[np.ndarray] = []
+        self.inner = None
+        if self.config.uses_front_end:
+            from slamcmp.estimators.gtsam_isam2 import ISAM2Config, ISAM2Smoother
+
+            front = {f.name: getattr(self.config, f.name)
+                     for f in dataclasses.fields(FrontEndOptions)}
+            self.inner = ISAM2Smoother(ISAM2Config(compute_covariance=False, **front))
+            self.inner.reset(info, rng)
+            self.builder = self.inner.builder
+        elif self.config.robust_loss != "none":
+            from slamcmp.estimators.gtsam_isam2 import make_builder
+
+            self.builder = make_builder(info, self.config)
+            _, self.values = self.builder.start()
 
     def step(self, step: Step) -> StepEstimate:
+        if self.inner is not None:
+            se = self.inner.step(step)
+            self.dead_reckoning.append(geo.compose(self.dead_reckoning[-1], step.odometry))
+            self.assoc.append(se.associations)
+            return dataclasses.replace(se, pose=None, pose_cov=None)
         sf = self.builder.add_step(step, self.dead_reckoning[-1])
+        self.assoc.append(sf.associations)
         self.values.insert(sf.values)
         self.dead_reckoning.append(sf.pose_guess)
         if self.config.init == "isam2":
@@ -227,6 +265,8 @@ class BatchLM:
     def _initial_values(self) -> gtsam.Values:
         if self._given is not None:
             return self._given
+        if self.inner is not None:
+            return self.inner.best_values()
         if self.config.init == "isam2":
             # imported here, not at the top: "batch" registers before "isam2" (listing order)
             from slamcmp.estimators.gtsam_isam2 import ISAM2Config, ISAM2Smoother
@@ -241,6 +281,8 @@ class BatchLM:
     def finish(self) -> Estimate:
         self.builder.check_landmarks_observable("finish")
         initial = self._initial_values()
+        if self.config.optimizer == "gnc":
+            return self._finish_gnc(initial)
         res = solve_lm(self.builder.graph, initial, self.config.params())
         marginal_cov = None
         if self.config.compute_covariance:
@@ -251,7 +293,78 @@ class BatchLM:
             "final_error": res.final_error,
             "converged": float(res.iterations < self.config.max_iterations),
         }
+        if self.inner is not None:
+            counters.update({k: float(v) for k, v in self.inner.front_counts.items()})
         return final_estimate(self.builder, res.values, marginal_cov, counters)
+
+    def _finish_gnc(self, initial: gtsam.Values) -> Estimate:
+        """GncLMOptimizer with prior and odometry known inliers (module docstring)."""
+        graph = self.builder.graph
+        check_constrained(graph, initial, "finish")
+        obs = self.builder.observation_factors  # (factor index, observation row, label)
+        is_obs = {f for f, _, _ in obs}
+        params = gtsam.GncLMParams(self.config.params())
+        params.setLossType(gtsam.GncLossType.TLS)
+        params.setKnownInliers([i for i in range(graph.size()) if i not in is_obs])
+        try:
+            opt = gtsam.GncLMOptimizer(graph, initial, params)
+            opt.setInlierCostThresholdsAtProbability(float(self.config.gate_prob))
+            values = opt.optimize()
+            weights = np.asarray(opt.getWeights(), dtype=np.float64)
+        except RuntimeError as exc:
+            raise EstimatorError(f"finish: GNC failed: {describe_gtsam_error(exc)}") from exc
+        outlier = {f for f, _, _ in obs if weights[f] < 0.5}
+        inlier_labels = {lab for f, _, lab in obs if f not in outlier}
+        outlier -= {f for f, _, lab in obs if lab not in inlier_labels}  # keep orphans' factors
+        kept = gtsam.NonlinearFactorGraph()
+        for i in range(graph.size()):
+            if i not in outlier:
+                kept.add(graph.at(i))
+        if not np.all(np.isfinite(poses_from(values, self.builder.k, "finish"))):
+            raise EstimatorError("finish: GNC returned non-finite poses")
+        assoc = np.concatenate(self.assoc) if self.assoc else np.zeros(0, dtype=np.int64)
+        assoc = assoc.astype(np.int64).copy()
+        for f, row, _ in obs:
+            if f in outlier:
+                assoc[row] = -1
+        marginal_cov = solved_marginal_cov(kept, values) if self.config.compute_covariance \
+            else None
+        counters = {"gnc_outliers": float(len(outlier)),
+                    "final_error": float(kept.error(values))}
+        if self.inner is not None:
+            counters.update({k: float(v) for k, v in self.inner.front_counts.items()})
+        est = final_estimate(self.builder, values, marginal_cov, counters, graph=kept)
+        return dataclasses.replace(est, associations=assoc)
+
+
+@dataclass(frozen=True)
+class BatchRobustConfig(BatchConfig):
+    """Options of ``batch-robust``: :class:`BatchConfig` with a Cauchy loss on landmarks."""
+
+    robust_loss: str = option("cauchy", choices=ROBUST_LOSSES)
+
+
+@dataclass(frozen=True)
+class BatchGNCConfig(BatchConfig):
+    """Options of ``batch-gnc``: :class:`BatchConfig` with ``optimizer = "gnc"``."""
+
+    optimizer: str = option("gnc", choices=("lm", "gnc"))
+
+
+@dataclass(frozen=True)
+class BatchNNConfig(BatchConfig):
+    """Options of ``batch-nn``: :class:`BatchConfig` with nearest-neighbour association."""
+
+    association: str = option("nn", choices=da.METHODS)
+
+
+for _name, _cfg, _summary in (
+    ("batch-robust", BatchRobustConfig, "batch LM with a Cauchy loss on landmark factors"),
+    ("batch-gnc", BatchGNCConfig, "batch graduated non-convexity (GncLMOptimizer, TLS loss)"),
+    ("batch-nn", BatchNNConfig, "batch LM with nearest-neighbour association (no ids)"),
+):
+    register(_name, summary=_summary, family="smoother", config=_cfg, phases=("final",),
+             no_truth_reference=False)(BatchLM)
 
 
 __all__ = ["BatchConfig", "BatchLM", "LMResult", "solve_graph", "solve_lm"]

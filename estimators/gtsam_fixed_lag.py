@@ -5,7 +5,15 @@ GTSAM's EKF_SLAM notebook uses this smoother as an EKF and forgets landmarks old
 here every landmark key is re-stamped at every update, so only poses leave the window.
 (BatchFixedLagSmoother is not used: in gtsam 4.3.0 it throws "Indeterminant linear system" on
 well-posed windows.) GTSAM's maintainers say the incremental one "has been known to have
-problems": a failure of it is recorded as a failed run, never a crash.
+problems": a failure of it is recorded as a failed run, never a crash. After a large correction
+it marginalises a leaving pose at that pose's previous (stale) linearisation point, which is
+where its jumps of metres come from: docs/estimators.md ("Why GTSAM's fixed-lag smoother
+jumps") and ``python -m slamcmp.repro.fixed_lag_jump``. Our own ``sliding-window``
+(:mod:`slamcmp.estimators.gtsam_sliding_window`) marginalises at the current estimate.
+
+Association, gate and robust loss as for iSAM2 (:mod:`slamcmp.estimators.gtsam_frontend`; the
+prediction comes from the smoother's own iSAM2). Registered variant: ``fixed-lag-robust``
+(the gate and a Cauchy loss on the landmark factors).
 """
 
 from __future__ import annotations
@@ -20,21 +28,22 @@ from gtsam.symbol_shorthand import L, X
 from slamcmp import EstimatorError
 from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
 from slamcmp.estimators.base import Estimate, StepEstimate
+from slamcmp.estimators.gtsam_frontend import ROBUST_LOSSES, FrontEnd, FrontEndOptions
 from slamcmp.estimators.gtsam_graph import (
-    GraphBuilder,
     check_sigma,
     describe_gtsam_error,
     pose_to_numpy,
 )
-from slamcmp.estimators.gtsam_isam2 import isam2_params
+from slamcmp.estimators.gtsam_isam2 import isam2_params, make_builder
 from slamcmp.estimators.gtsam_results import landmarks_from, marginals, query_pose
 from slamcmp.estimators.registry import register
 from slamcmp.validate import enforce, invalid, option
 
 
 @dataclass(frozen=True)
-class FixedLagConfig:
-    """Options of :class:`FixedLagSmoother`.
+class FixedLagConfig(FrontEndOptions):
+    """Options of :class:`FixedLagSmoother` (association, gate and robust loss:
+    :class:`~slamcmp.estimators.gtsam_frontend.FrontEndOptions`).
 
     lag_s: the window in seconds, finite and > 0 (poses older than t_k - lag_s are
     marginalised out); relinearize_threshold (>= 0) / relinearize_skip (>= 1) /
@@ -52,6 +61,7 @@ class FixedLagConfig:
         enforce(self)  # the declared constraints and check(), also when built directly
 
     def check(self) -> None:
+        super().check()
         if not math.isfinite(self.lag_s):
             raise invalid("lag_s", self.lag_s, "must be finite")
 
@@ -82,7 +92,9 @@ class FixedLagSmoother:
     def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
         self.info = info
         self.dt = check_sigma(info.dt, "scenario dt")
-        self.builder = GraphBuilder(info)
+        self.builder = make_builder(info, self.config)
+        self.front = FrontEnd(info, self.config) if self.config.uses_front_end else None
+        self.n_front_gated = 0
         self.smoother = gtsam.IncrementalFixedLagSmoother(
             float(self.config.lag_s), isam2_params(self.config)
         )
@@ -123,7 +135,13 @@ class FixedLagSmoother:
     def step(self, step: Step) -> StepEstimate:
         k = int(step.k)
         where = f"step {k}"
-        sf = self.builder.add_step(step, self.last_pose)
+        labels, n_gated = None, 0
+        if self.front is not None:
+            d = self.front.decide(step, self.smoother.getISAM2(), self.last_pose,
+                                  self.builder.landmarks, where)
+            labels, n_gated = d.labels, d.n_gated
+            self.n_front_gated += n_gated
+        sf = self.builder.add_step(step, self.last_pose, labels)
         t = k * self.dt
         stamps = {X(k): t}
         for j in self.builder.landmarks:  # re-stamp every landmark: never marginalised
@@ -133,7 +151,7 @@ class FixedLagSmoother:
         self.frozen[k] = (pose, cov)
         self.last_pose = pose
         self._remember(k, where)
-        return self.builder.step_estimate(k, sf, pose, cov)
+        return self.builder.step_estimate(k, sf, pose, cov, n_gated)
 
     def window(self) -> list[int]:
         """Indices of the poses currently inside the smoother's window."""
@@ -196,6 +214,8 @@ class FixedLagSmoother:
                 "lag_s": float(self.config.lag_s),
             }
         )
+        if self.front is not None:
+            c["gated"] = float(self.n_front_gated)
         return Estimate(
             poses=poses,
             pose_covs=covs if cov else None,
@@ -206,4 +226,17 @@ class FixedLagSmoother:
         )
 
 
-__all__ = ["FixedLagConfig", "FixedLagSmoother"]
+@dataclass(frozen=True)
+class FixedLagRobustConfig(FixedLagConfig):
+    """Options of ``fixed-lag-robust``: :class:`FixedLagConfig` with the gate and a Cauchy
+    loss on the landmark factors."""
+
+    gate: bool = option(True)
+    robust_loss: str = option("cauchy", choices=ROBUST_LOSSES)
+
+
+register("fixed-lag-robust", summary="fixed-lag smoother with the gate and a Cauchy loss",
+         family="smoother", config=FixedLagRobustConfig,
+         phases=("online", "final"))(FixedLagSmoother)
+
+__all__ = ["FixedLagConfig", "FixedLagRobustConfig", "FixedLagSmoother"]

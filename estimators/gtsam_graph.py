@@ -13,8 +13,12 @@ The factor graph (built by :class:`GraphBuilder`, shared by the three smoothers)
   model l = g(x, z) (:func:`slamcmp.geometry.landmark_from_range_bearing`) at the current
   estimate of the observing pose.
 
-Landmark association is KNOWN: L(j) is the dataset's landmark id j. Spurious detections
-(landmark_id -1) are ignored and counted (``n_spurious``).
+Landmark association: by default KNOWN, L(j) is the dataset's landmark id j, and spurious
+detections (landmark_id -1) are ignored and counted (``n_spurious``). A smoother with a
+front end (:mod:`slamcmp.estimators.gtsam_frontend`: "nn" / "jcbb" association, a gate)
+passes the label of each observation instead (``labels`` of :meth:`GraphBuilder.add_step`;
+-1 = not used, counted as ``n_unused``); the ids are then not read. ``observation_noise_model``
+replaces the observation noise (a robust loss on every landmark factor).
 
 Inputs are checked before any factor is built (non-finite measurements, zero / negative /
 non-finite sigmas, covariances that are not positive definite: a zero sigma would silently
@@ -176,9 +180,16 @@ class GraphBuilder:
     n_odometry: int = 0
     n_observations: int = 0
     n_spurious: int = 0
+    n_unused: int = 0
+    observation_noise_model: object = None
+    #: (graph factor index, observation row fed, label) of every observation factor
+    observation_factors: list[tuple[int, int, int]] = field(default_factory=list)
+    n_fed: int = 0  # observations fed so far (rows of the scenario's observation table)
 
     def __post_init__(self) -> None:
         self.noise = observation_noise(self.info.sensor.sigma_range, self.info.sensor.sigma_bearing)
+        if self.observation_noise_model is not None:
+            self.noise = self.observation_noise_model
         self.prior = pose_prior_factor(self.info.prior_mean, self.info.prior_cov)
 
     def start(self) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
@@ -190,9 +201,12 @@ class GraphBuilder:
         v.insert(X(0), gtsam.Pose2(*np.asarray(self.info.prior_mean, dtype=np.float64)))
         return g, v
 
-    def add_step(self, step: Step, prev_pose: FloatArray) -> StepFactors:
+    def add_step(self, step: Step, prev_pose: FloatArray,
+                 labels: IntArray | None = None) -> StepFactors:
         """Factors and values of step k; X(k) is initialised at prev_pose (+) u_k.
 
+        labels (m,): the landmark label of each observation (-1 = not used), decided by a
+        front end; None: the dataset ids (known association, id -1 = spurious).
         Raises EstimatorError (naming step k and the observation) on bad input, before any
         factor is built.
         """
@@ -200,7 +214,8 @@ class GraphBuilder:
         where = f"step {k}: "
         if k != self.k + 1:
             raise EstimatorError(f"{where}steps must come in order; expected step {self.k + 1}")
-        ids = np.asarray(step.landmark_id, dtype=np.int64)
+        given = labels is not None
+        ids = np.asarray(step.landmark_id if labels is None else labels, dtype=np.int64)
         rng = np.asarray(step.range, dtype=np.float64)
         brg = np.asarray(step.bearing, dtype=np.float64)
         if not (ids.shape == rng.shape == brg.shape):
@@ -229,8 +244,12 @@ class GraphBuilder:
         for i in range(ids.size):
             j = int(ids[i])
             if j == SPURIOUS_ID:
-                self.n_spurious += 1
+                if given:
+                    self.n_unused += 1
+                else:
+                    self.n_spurious += 1
                 continue
+            self.observation_factors.append((self.graph.size() + g.size(), self.n_fed + i, j))
             g.add(observation_factor(k, j, rng[i], brg[i], self.noise))
             assoc[i] = j
             self.max_range[j] = max(self.max_range.get(j, 0.0), float(rng[i]))
@@ -240,22 +259,26 @@ class GraphBuilder:
                 v.insert(L(j), geo.landmark_from_range_bearing(guess, [rng[i], brg[i]]))
                 new.append(j)
         self.graph.push_back(g)
+        self.n_fed += ids.size
         self.k = k
         self.n_odometry += 1
         self.n_observations += int(np.count_nonzero(assoc >= 0))
         return StepFactors(g, v, guess, assoc, new)
 
     def step_estimate(
-        self, k: int, sf: StepFactors, pose: FloatArray | None, cov: FloatArray | None
+        self, k: int, sf: StepFactors, pose: FloatArray | None, cov: FloatArray | None,
+        n_gated: int = 0,
     ) -> StepEstimate:
         """The StepEstimate of step k (the factors ``sf`` added): online pose (3,) and its
-        world-frame covariance (3, 3), or None (no online estimate / no covariance)."""
+        world-frame covariance (3, 3), or None (no online estimate / no covariance);
+        n_gated: observations the front end rejected."""
         return StepEstimate(
             k=k,
             pose=pose,
             pose_cov=cov,
             associations=sf.associations,
             n_landmarks=len(self.landmarks),
+            n_gated=int(n_gated),
             n_new=len(sf.new_landmarks),
         )
 
@@ -282,6 +305,7 @@ class GraphBuilder:
             "n_odometry": float(self.n_odometry),
             "n_observations": float(self.n_observations),
             "n_spurious": float(self.n_spurious),
+            **({"n_unused": float(self.n_unused)} if self.n_unused else {}),
             "n_landmarks": float(m),
             "chi2_dof": float(meas - var),
         }

@@ -4,6 +4,12 @@ GTSAM's own Pose2ISAM2Example re-sends the whole graph every step, double-counti
 shrinking covariances; here each update gets exactly the factors and values that step added
 (:class:`~slamcmp.estimators.gtsam_graph.GraphBuilder`). The fixed-lag smoother runs on the same
 iSAM2 parameters (:func:`isam2_params`).
+
+Association, gate and robust loss (:mod:`slamcmp.estimators.gtsam_frontend`): under "nn" /
+"jcbb" or with ``gate`` each step's observations are decided against the estimate and joint
+marginals of the graph so far before the step's factors are built. Registered variants:
+``isam2-gated`` (known association with the gate), ``isam2-robust`` (the gate and a Cauchy
+loss on the landmark factors), ``isam2-nn`` and ``isam2-jcbb``.
 """
 
 from __future__ import annotations
@@ -15,16 +21,24 @@ import numpy as np
 
 from slamcmp import EstimatorError
 from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
+from slamcmp.estimators import association as da
 from slamcmp.estimators.base import Estimate, StepEstimate
-from slamcmp.estimators.gtsam_graph import GraphBuilder, describe_gtsam_error
+from slamcmp.estimators.gtsam_frontend import (
+    ROBUST_LOSSES,
+    FrontEnd,
+    FrontEndOptions,
+    robust_noise,
+)
+from slamcmp.estimators.gtsam_graph import GraphBuilder, describe_gtsam_error, observation_noise
 from slamcmp.estimators.gtsam_results import final_estimate, poses_from, query_pose
 from slamcmp.estimators.registry import register
 from slamcmp.validate import enforce, option
 
 
 @dataclass(frozen=True)
-class ISAM2Config:
-    """Options of :class:`ISAM2Smoother`.
+class ISAM2Config(FrontEndOptions):
+    """Options of :class:`ISAM2Smoother` (association, gate and robust loss:
+    :class:`~slamcmp.estimators.gtsam_frontend.FrontEndOptions`).
 
     relinearize_threshold (tangent-space delta above which a variable is relinearised, >= 0),
     relinearize_skip (relinearise every n-th update, >= 1), wildfire_threshold (back-substitution
@@ -48,6 +62,14 @@ class ISAM2Config:
 
     def __post_init__(self) -> None:
         enforce(self)  # the declared constraints and check(), also when built directly
+
+
+def make_builder(info: ScenarioInfo, config: FrontEndOptions) -> GraphBuilder:
+    """The GraphBuilder of a smoother, with the configured robust loss on landmark factors."""
+    if config.robust_loss == "none":
+        return GraphBuilder(info)
+    base = observation_noise(info.sensor.sigma_range, info.sensor.sigma_bearing)
+    return GraphBuilder(info, observation_noise_model=robust_noise(config, base))
 
 
 def isam2_params(config) -> gtsam.ISAM2Params:
@@ -82,7 +104,9 @@ class ISAM2Smoother:
 
     def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
         self.info = info
-        self.builder = GraphBuilder(info)
+        self.builder = make_builder(info, self.config)
+        self.front = FrontEnd(info, self.config) if self.config.uses_front_end else None
+        self.front_counts = {"gated": 0, "jcbb_nodes": 0, "jcbb_truncated": 0}
         self.isam = gtsam.ISAM2(isam2_params(self.config))
         self.relinearized = 0
         self.reeliminated = 0
@@ -104,13 +128,20 @@ class ISAM2Smoother:
 
     def step(self, step: Step) -> StepEstimate:
         where = f"step {step.k}"
-        sf = self.builder.add_step(step, self.last_pose)
+        labels, n_gated = None, 0
+        if self.front is not None:
+            d = self.front.decide(step, self.isam, self.last_pose, self.builder.landmarks, where)
+            labels, n_gated = d.labels, d.n_gated
+            self.front_counts["gated"] += d.n_gated
+            self.front_counts["jcbb_nodes"] += d.jcbb_nodes
+            self.front_counts["jcbb_truncated"] += d.jcbb_truncated
+        sf = self.builder.add_step(step, self.last_pose, labels)
         self._update(sf.factors, sf.values, where)
         for _ in range(int(self.config.step_updates) - 1):
             self._update(gtsam.NonlinearFactorGraph(), gtsam.Values(), where)
         pose, cov = query_pose(self.isam, step.k, where, self.config.compute_covariance, "iSAM2")
         self.last_pose = pose
-        return self.builder.step_estimate(step.k, sf, pose, cov)
+        return self.builder.step_estimate(step.k, sf, pose, cov, n_gated)
 
     def trajectory(self) -> FloatArray:
         return poses_from(self.isam.calculateEstimate(), self.builder.k, f"step {self.builder.k}")
@@ -133,7 +164,51 @@ class ISAM2Smoother:
             "relinearized_variables": float(self.relinearized),
             "reeliminated_variables": float(self.reeliminated),
         }
+        if self.front is not None:
+            counters.update({k: float(v) for k, v in self.front_counts.items()})
         return final_estimate(self.builder, values, self.isam.marginalCovariance, counters)
 
 
-__all__ = ["ISAM2Config", "ISAM2Smoother", "isam2_params"]
+# ------------------------------------------------------------------------ registered variants
+
+
+@dataclass(frozen=True)
+class ISAM2GatedConfig(ISAM2Config):
+    """Options of ``isam2-gated``: :class:`ISAM2Config` with ``gate`` on."""
+
+    gate: bool = option(True)
+
+
+@dataclass(frozen=True)
+class ISAM2RobustConfig(ISAM2Config):
+    """Options of ``isam2-robust``: :class:`ISAM2Config` with ``gate`` on and a Cauchy loss."""
+
+    gate: bool = option(True)
+    robust_loss: str = option("cauchy", choices=ROBUST_LOSSES)
+
+
+@dataclass(frozen=True)
+class ISAM2NNConfig(ISAM2Config):
+    """Options of ``isam2-nn``: :class:`ISAM2Config` with nearest-neighbour association."""
+
+    association: str = option("nn", choices=da.METHODS)
+
+
+@dataclass(frozen=True)
+class ISAM2JCBBConfig(ISAM2Config):
+    """Options of ``isam2-jcbb``: :class:`ISAM2Config` with JCBB association."""
+
+    association: str = option("jcbb", choices=da.METHODS)
+
+
+for _name, _cfg, _summary in (
+    ("isam2-gated", ISAM2GatedConfig, "iSAM2 with a Mahalanobis gate on incoming observations"),
+    ("isam2-robust", ISAM2RobustConfig, "iSAM2 with the gate and a Cauchy loss on landmarks"),
+    ("isam2-nn", ISAM2NNConfig, "iSAM2 with nearest-neighbour association (no ids)"),
+    ("isam2-jcbb", ISAM2JCBBConfig, "iSAM2 with JCBB association (no ids)"),
+):
+    register(_name, summary=_summary, family="smoother", config=_cfg,
+             phases=("online", "final"))(ISAM2Smoother)
+
+
+__all__ = ["ISAM2Config", "ISAM2Smoother", "isam2_params", "make_builder"]

@@ -74,9 +74,13 @@ def factor_keys(factor) -> list[int]:
     return [int(k) for k in factor.keys()]
 
 
+_POSE_CHR = ord("x")
+
+
 def key_dim(key: int) -> int:
-    """Tangent dimension of a slamcmp variable: X(k) is a Pose2 (3), L(j) a Point2 (2)."""
-    return 3 if gtsam.Symbol(int(key)).chr() == ord("x") else 2
+    """Tangent dimension of a slamcmp variable: X(k) is a Pose2 (3), L(j) a Point2 (2)
+    (a GTSAM symbol keeps its character in the top 8 bits of the 64-bit key)."""
+    return 3 if (int(key) >> 56) == _POSE_CHR else 2
 
 
 def linearize(factors: Iterable, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
@@ -86,6 +90,30 @@ def linearize(factors: Iterable, values: gtsam.Values) -> gtsam.GaussianFactorGr
     gfg = gtsam.GaussianFactorGraph()
     for f in factors:
         gfg.push_back(f.linearize(values))
+    return gfg
+
+
+def linearize_fej(factors: Iterable, values: gtsam.Values,
+                  jacobian_values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+    """First-estimate Jacobians: each nonlinear factor's Jacobian taken at ``jacobian_values``
+    and its residual at ``values`` (the FEJ-EKF's rule: H at the first estimates, the innovation
+    at the current ones); a LinearContainerFactor is linearised at ``values`` (its Jacobian is
+    fixed anyway)."""
+    gfg = gtsam.GaussianFactorGraph()
+    for f in factors:
+        if isinstance(f, gtsam.LinearContainerFactor):
+            gfg.push_back(f.linearize(values))
+            continue
+        A, _ = f.linearize(jacobian_values).jacobian()  # whitened Jacobian at the first estimates
+        _, b = f.linearize(values).jacobian()  # whitened residual at the current estimate
+        keys = factor_keys(f)
+        cols = np.cumsum([0] + [key_dim(k) for k in keys])
+        blocks = []
+        for i, k in enumerate(keys):
+            blocks += [k, A[:, cols[i] : cols[i + 1]]]
+        if len(keys) > 3:
+            raise EstimatorError(f"FEJ linearisation: factor on {len(keys)} variables")
+        gfg.push_back(gtsam.JacobianFactor(*blocks, b, gtsam.noiseModel.Unit.Create(len(b))))
     return gfg
 
 
@@ -145,14 +173,23 @@ def touching(factors: Iterable, keys: Iterable[int]) -> list:
 
 
 def marginalize(
-    blanket: Sequence, lin_values: gtsam.Values, eliminate: Sequence[int], where: str
+    blanket: Sequence,
+    lin_values: gtsam.Values,
+    eliminate: Sequence[int],
+    where: str,
+    jacobian_values: gtsam.Values | None = None,
 ) -> list[gtsam.LinearContainerFactor]:
     """The linear prior left when ``eliminate`` leave: every factor of ``blanket`` (the
     factors touching them, nonlinear or LinearContainerFactor) linearised at ``lin_values``,
     the variables eliminated by GTSAM (sparse Cholesky / QR: the Schur complement), and each
     remaining Gaussian factor on the separator wrapped in a LinearContainerFactor that keeps
-    ``lin_values`` (restricted to its keys) as its linearisation point."""
-    gfg = linearize(blanket, lin_values)
+    ``lin_values`` (restricted to its keys) as its linearisation point. With
+    ``jacobian_values``, the nonlinear factors' Jacobians are taken there instead
+    (:func:`linearize_fej`)."""
+    if jacobian_values is None:
+        gfg = linearize(blanket, lin_values)
+    else:
+        gfg = linearize_fej(blanket, lin_values, jacobian_values)
     try:
         _, rest = gfg.eliminatePartialSequential(gtsam.Ordering([int(k) for k in eliminate]))
     except RuntimeError as exc:
@@ -189,6 +226,7 @@ __all__ = [
     "information",
     "key_dim",
     "linearize",
+    "linearize_fej",
     "marginalize",
     "schur_marginal",
     "separator",

@@ -148,10 +148,12 @@ def final_estimate(
     marginal_cov: MarginalCov | None,
     counters: dict[str, float],
     where: str = "finish",
+    graph: gtsam.NonlinearFactorGraph | None = None,
 ) -> Estimate:
     """The final Estimate of a smoother whose ``values`` hold every pose and landmark the
     builder added: poses, landmarks, their marginals (None when ``marginal_cov`` is None),
-    the builder's counters, ``chi2`` at ``values`` and the smoother's ``counters``."""
+    the builder's counters, ``chi2`` at ``values`` (over ``graph``, default the builder's
+    whole graph) and the smoother's ``counters``."""
     poses = poses_from(values, builder.k, where)
     ids = sorted(builder.landmarks)
     lms = landmarks_from(values, ids, where)
@@ -160,7 +162,8 @@ def final_estimate(
     else:
         pc, lc = marginals(marginal_cov, poses, ids, where)
     c = builder.counters()
-    c["chi2"] = 2.0 * builder.graph.error(values)  # graph.error is half the chi-square
+    g = builder.graph if graph is None else graph
+    c["chi2"] = 2.0 * g.error(values)  # graph.error is half the chi-square
     c.update(counters)
     return Estimate(
         poses=poses,

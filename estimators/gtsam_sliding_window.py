@@ -25,12 +25,14 @@ The linearisation point of the prior (``marginal_linearization``):
 * ``"first-estimate"`` (default, as OKVIS and VINS-Mono): the leaving factors are linearised at
   the current estimate; the prior keeps that point for ever, and later steps only shift its
   right-hand side by the tangent offset from it (the Jacobians stay fixed);
-* ``"fej"``: variables that are already in the prior stay, in every later marginalisation, at
-  the point where they first entered it (first-estimate Jacobians for the separator, after
-  Dong-Si & Mourikis 2011): all marginal information about one variable then comes from ONE
-  linearisation point, so the prior cannot gain information along a direction in which the
-  points disagree. Its price is a linearisation that can be far from the current estimate after
-  a large correction.
+* ``"fej"`` (first-estimate Jacobians, the rule of the FEJ-EKF of Huang, Mourikis &
+  Roumeliotis, applied to a sliding window as Dong-Si & Mourikis 2011 do): once a variable is in
+  the prior, every Jacobian with respect to it, in the window's Gauss-Newton system and in every
+  later marginalisation, is taken at the point where it entered the prior; residuals are taken
+  at the current estimate. All information about one variable then shares one linearisation,
+  so the window cannot gain information that the data do not hold (the inconsistency of
+  "first-estimate"). It costs a second linearisation of the window per iteration
+  (:meth:`SlidingWindowSmoother._fej_system`).
 
 Final estimate (as ``fixed-lag``): a pose that left the window keeps the last estimate and
 covariance it had inside; window poses and every landmark come from the final window.
@@ -45,6 +47,7 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
+import scipy.sparse
 from gtsam.symbol_shorthand import L, X
 
 from slamcmp import EstimatorError
@@ -94,6 +97,30 @@ class SlidingWindowConfig:
             raise invalid("lag_s", self.lag_s, "must be finite")
 
 
+def _fej_gradient(at_fe: np.ndarray, at_current: np.ndarray, n: int) -> FloatArray:
+    """A_fe^T (b - b_fe) (n,) from GTSAM's sparseJacobian_ of the same graph linearised at the
+    first estimates (A_fe, b_fe) and at the current estimate (b): rows [i, j, s], 1-based,
+    column n + 1 holding b."""
+    A, b_fe = _sparse_system(at_fe, n)
+    _, b = _sparse_system(at_current, n)
+    if b.size != b_fe.size:
+        raise EstimatorError("fej: the two linearisations differ in rows")
+    return A.T @ (b - b_fe)
+
+
+def _sparse_system(triplets: np.ndarray, n: int) -> tuple[scipy.sparse.csr_matrix, FloatArray]:
+    """GTSAM's sparseJacobian_ (rows i, j, s; 1-based; column n + 1 is b) -> (A, b)."""
+    i = triplets[0].astype(np.int64) - 1
+    j = triplets[1].astype(np.int64) - 1
+    v = triplets[2]
+    m = int(i.max()) + 1 if i.size else 0
+    on_b = j == n
+    b = np.zeros(m)
+    b[i[on_b]] = v[on_b]
+    A = scipy.sparse.csr_matrix((v[~on_b], (i[~on_b], j[~on_b])), shape=(m, n))
+    return A, b
+
+
 def _owner(factor) -> int:
     """The window pose a factor leaves with: the oldest pose it touches."""
     return min(gtsam.Symbol(k).index() for k in factor_keys(factor) if key_dim(k) == 3)
@@ -104,6 +131,18 @@ def _copy_value(dst: gtsam.Values, src: gtsam.Values, key: int) -> None:
         dst.insert(key, src.atPose2(key))
     else:
         dst.insert(key, src.atPoint2(key))
+
+
+@dataclass(frozen=True)
+class _Slot:
+    """A factor of the window's graph and its keys."""
+
+    factor: object
+    keys: tuple[int, ...]
+
+    @staticmethod
+    def of(f) -> _Slot:
+        return _Slot(f, tuple(factor_keys(f)))
 
 
 @register(
@@ -132,6 +171,7 @@ class SlidingWindowSmoother:
         self.graph = gtsam.NonlinearFactorGraph()
         self.owned: dict[int, list[int]] = {}
         self.prior: list[int] = []  # slots of the linear prior's LinearContainerFactors
+        self.meta: list[_Slot | None] = []  # per slot of ``graph``: the factor and its layout
         self.fej_point = gtsam.Values()  # "fej": where each prior variable entered the prior
         self.window: deque[int] = deque()
         self.frozen: dict[int, tuple[FloatArray, FloatArray | None]] = {}  # k -> (pose, cov)
@@ -148,21 +188,27 @@ class SlidingWindowSmoother:
         for i in range(factors.size()):
             f = factors.at(i)
             self.owned.setdefault(_owner(f), []).append(self.graph.size())
-            self.graph.push_back(f)
+            self._push(f)
 
-    def _compact(self) -> None:
-        """Rebuild the graph without its null slots once they are the majority."""
+    def _push(self, f) -> None:
+        self.graph.push_back(f)
+        self.meta.append(_Slot.of(f))
+
+    def _compact(self, force: bool = False) -> None:
+        """Rebuild the graph without its null slots once they are the majority (or always with
+        ``force``: the "fej" system reads GTSAM's sparse Jacobian of the whole graph)."""
         live = self.graph.nrFactors()
-        if self.graph.size() < 2 * live + 64:
+        if live == self.graph.size() or (not force and self.graph.size() < 2 * live + 64):
             return
         g = gtsam.NonlinearFactorGraph()
+        meta = []
         moved: dict[int, int] = {}
-        for i in range(self.graph.size()):
-            f = self.graph.at(i)
-            if f is not None:
+        for i, m in enumerate(self.meta):
+            if m is not None:
                 moved[i] = g.size()
-                g.push_back(f)
-        self.graph = g
+                g.push_back(m.factor)
+                meta.append(m)
+        self.graph, self.meta = g, meta
         self.owned = {k: [moved[i] for i in slots] for k, slots in self.owned.items()}
         self.prior = [moved[i] for i in self.prior]
 
@@ -177,9 +223,10 @@ class SlidingWindowSmoother:
         c = self.config
         last = [X(j) for j in leaving] + [X(k)]
         values = self.values
+        fej = c.marginal_linearization == "fej" and self.fej_point.size() > 0
         try:
             for _ in range(int(c.max_iterations)):
-                gfg = self.graph.linearize(values)
+                gfg = self._fej_system(values) if fej else self.graph.linearize(values)
                 order = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(gfg, last)
                 tree = gfg.eliminateMultifrontal(order)
                 delta = tree.optimize()  # H dx = g
@@ -210,6 +257,27 @@ class SlidingWindowSmoother:
             self.frozen[j] = (pose_to_numpy(values.atPose2(X(j))), cov_of.get(j))
         return pose, cov_of.get(k)
 
+    def _fej_system(self, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        """The "fej" Gauss-Newton system: every factor's Jacobian A with respect to a variable
+        of the prior at that variable's first estimate, its residual b at ``values``.
+
+        GTSAM linearises the window twice, at the first-estimate point (A_fe, b_fe) and at
+        ``values`` (b); since 0.5 |A_fe dx - b|^2 = 0.5 |A_fe dx - b_fe|^2
+        - dx^T A_fe^T (b - b_fe) + const, the system is the first linearisation plus one
+        linear term per variable, A_fe^T (b - b_fe) (a HessianFactor with G = 0)."""
+        g_fe = self.graph.linearize(self._fej_point(values))
+        g_cu = self.graph.linearize(values)
+        keys = sorted(int(q) for q in values.keys())  # sparseJacobian_'s column order
+        dims = [key_dim(q) for q in keys]
+        start = np.concatenate([[0], np.cumsum(dims)])
+        n = int(start[-1])
+        corr = _fej_gradient(g_fe.sparseJacobian_(), g_cu.sparseJacobian_(), n)
+        for i, q in enumerate(keys):  # the linear terms, one factor per variable
+            d = dims[i]
+            g_fe.push_back(gtsam.HessianFactor(q, np.zeros((d, d)),
+                                               corr[start[i] : start[i + 1]], 0.0))
+        return g_fe
+
     def _leaving(self, k: int) -> list[int]:
         """Window poses that leave after step k (never X(k) itself)."""
         c = self.config
@@ -229,24 +297,30 @@ class SlidingWindowSmoother:
         slots = [i for j in leaving for i in self.owned.get(j, ())]
         kept = []
         for i in self.prior:
-            if elim_set.intersection(factor_keys(self.graph.at(i))):
+            if elim_set.intersection(self.meta[i].keys):
                 slots.append(i)
             else:
                 kept.append(i)
-        blanket = [self.graph.at(i) for i in slots]
-        point = self._linearization_point(blanket)
-        new = marginalize(blanket, point, elim, where)
+        blanket = [self.meta[i].factor for i in slots]
+        point = gtsam.Values()
+        for key in sorted({q for f in blanket for q in factor_keys(f)}):
+            _copy_value(point, self.values, key)
         if self.config.marginal_linearization == "fej":
+            jac = self._fej_point(point)
+            new = marginalize(blanket, point, elim, where, jacobian_values=jac)
             for f in new:
                 for key in factor_keys(f):
                     if not self.fej_point.exists(key):
                         _copy_value(self.fej_point, point, key)
+        else:
+            new = marginalize(blanket, point, elim, where)
         for i in slots:
             self.graph.remove(i)
+            self.meta[i] = None
         self.prior = kept
         for f in new:
             self.prior.append(self.graph.size())
-            self.graph.push_back(f)
+            self._push(f)
         for j in leaving:
             self.owned.pop(j, None)
             self.values.erase(X(j))
@@ -254,18 +328,19 @@ class SlidingWindowSmoother:
                 self.fej_point.erase(X(j))
             self.window.remove(j)
         self.marginalized += len(leaving)
-        self._compact()
+        self._compact(force=self.config.marginal_linearization == "fej")
 
-    def _linearization_point(self, blanket: list) -> gtsam.Values:
-        """Values of every blanket variable: the current estimate, or for "fej" the point where
-        a variable entered the prior, when it is in it."""
-        point = gtsam.Values()
-        fej = self.config.marginal_linearization == "fej"
-        keys = sorted({k for f in blanket for k in factor_keys(f)})
-        for key in keys:
-            src = self.fej_point if fej and self.fej_point.exists(key) else self.values
-            _copy_value(point, src, key)
-        return point
+    def _fej_point(self, point: gtsam.Values) -> gtsam.Values:
+        """"fej": ``point`` with every variable that is already in the prior moved to where it
+        entered it (its first estimate)."""
+        out = gtsam.Values(point)
+        for key in self.fej_point.keys():
+            if out.exists(key):
+                if key_dim(int(key)) == 3:
+                    out.update(key, self.fej_point.atPose2(key))
+                else:
+                    out.update(key, self.fej_point.atPoint2(key))
+        return out
 
     def step(self, step: Step) -> StepEstimate:
         k = int(step.k)

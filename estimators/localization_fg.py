@@ -5,7 +5,9 @@ body-frame one), one ``BetweenFactorPose2`` per odometry increment (u_k, Q_k), a
 ``KnownLandmarkFactorPose2`` (gtsam 4.3) per observation of a known landmark: the landmark is a
 constant point of the map, and the measurement is its position in the robot frame,
 p = r [cos b, sin b], with the covariance J R J^T of that polar-to-Cartesian map
-(J = d p / d (r, b)); spurious observations (id -1) are ignored. Each step iSAM2 gets only the
+(J = d p / d (r, b)). An observation without an id (-1: ids hidden, or clutter) is matched to
+the map landmark nearest to the world point it gives from the predicted pose, within
+``match_m`` (``association = "auto"``; "known" ignores it). Each step iSAM2 gets only the
 new factors and the new pose, initialised at the previous estimate (+) u_k.
 
 The start rule: a local optimiser needs a start near the truth. fg-loc starts from the prior
@@ -23,7 +25,7 @@ import numpy as np
 from gtsam.symbol_shorthand import X
 
 from slamcmp import EstimatorError
-from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, ScenarioInfo, Step
+from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
 from slamcmp.estimators.base import Estimate, StepEstimate
 from slamcmp.estimators.gtsam_graph import (
     check_covariance,
@@ -39,10 +41,15 @@ from slamcmp.validate import enforce, option
 
 @dataclass(frozen=True)
 class FGLocConfig:
-    """start: "prior" (the rule of the module docstring); relinearize_threshold (>= 0) of
+    """start: "prior" (the rule of the module docstring); association "auto" (ids where the
+    data give them; an observation with id -1 is the map landmark nearest to where it puts the
+    point from the predicted pose, if within match_m [m], else dropped) or "known" (ids only,
+    -1 ignored); relinearize_threshold (>= 0) of
     iSAM2; compute_covariance: the latest pose's marginal each step."""
 
     start: str = option("prior", choices=("prior",))
+    association: str = option("auto", choices=("auto", "known"))
+    match_m: float = option(1.0, gt=0.0)
     relinearize_threshold: float = option(0.01, ge=0.0)
     compute_covariance: bool = True
 
@@ -104,18 +111,24 @@ class FactorGraphLocalization:
         g = gtsam.NonlinearFactorGraph()
         g.add(odometry_factor(k - 1, k, step.odometry, step.odometry_cov, where))
         v = gtsam.Values()
-        v.insert(X(k), gtsam.Pose2(*compose(self._last, step.odometry)))
+        pred = compose(self._last, step.odometry)
+        v.insert(X(k), gtsam.Pose2(*pred))
         z = step.z
         assoc = np.full(z.shape[0], -1, dtype=np.int64)
         for i, lid in enumerate(np.asarray(step.landmark_id, dtype=np.int64)):
-            if int(lid) == SPURIOUS_ID or int(lid) not in self._index:
+            if int(lid) in self._index:
+                j = self._index[int(lid)]
+            elif self.config.association == "auto":
+                j = self._nearest(pred, z[i])
+                if j < 0:
+                    continue
+            else:
                 continue
             p, C = point_measurement(z[i], self._R)
             C = check_covariance(C, 2, f"{where}: observation {i}")
             noise = gtsam.noiseModel.Gaussian.Covariance(C)
-            g.add(gtsam.KnownLandmarkFactorPose2(X(k), self._map[self._index[int(lid)]], p,
-                                                 noise))
-            assoc[i] = int(lid)
+            g.add(gtsam.KnownLandmarkFactorPose2(X(k), self._map[j], p, noise))
+            assoc[i] = int(self._ids[j])
         self._factors += g.size()
         self._update(g, v, where)
         pose, cov = query_pose(self.isam, k, where, self.config.compute_covariance, "fg-loc")
@@ -123,6 +136,15 @@ class FactorGraphLocalization:
         self._online.append(pose.copy())
         return StepEstimate(k=k, pose=pose, pose_cov=cov, associations=assoc,
                             n_landmarks=int(self._ids.size))
+
+    def _nearest(self, pose: FloatArray, z: FloatArray) -> int:
+        """The map index nearest to the world point of observation z from ``pose`` (-1 when
+        none is within match_m)."""
+        a = pose[2] + z[1]
+        q = pose[:2] + z[0] * np.array([np.cos(a), np.sin(a)])
+        d = np.hypot(self._map[:, 0] - q[0], self._map[:, 1] - q[1])
+        j = int(np.argmin(d))
+        return j if d[j] <= self.config.match_m else -1
 
     def trajectory(self) -> FloatArray:
         return np.array(self._online)

@@ -17,8 +17,10 @@ Bayes filter:
    the true pose is anywhere in its cell. ``uniform_mix`` then mixes a little of the uniform
    belief in (robustness: a belief that never reaches zero can recover from a kidnapping).
 2. correction  log bel(x) += sum_i log p(z_i | x, m) with the range-bearing likelihood of each
-   observation of a known landmark (ids from the data; spurious ones, id -1, are ignored;
-   Gaussian in range, von Mises in bearing: :meth:`GridLocalization.loglik_terms`),
+   observation (Gaussian in range, von Mises in bearing: :meth:`GridLocalization.loglik_terms`):
+   of the landmark its id names, or, for an observation without an id (-1: ids hidden, or
+   clutter), of the best-matching landmark of each cell, floored at a match at squared
+   Mahalanobis distance ``match_d2`` (:meth:`GridLocalization.best_match_loglik`),
    the sensor variances inflated by the cell's own spread when ``inflate`` (range: + cell^2/12;
    bearing: + cell^2/(12 r^2) + cell_rad^2/12); normalised in log space (max subtracted before
    exp).
@@ -38,7 +40,7 @@ import scipy.fft as sfft
 
 from slamcmp import EstimatorError
 from slamcmp.datasets.localization import map_extent, uniform_prior_box
-from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, ScenarioInfo, Step
+from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
 from slamcmp.estimators.base import Estimate, StepEstimate
 from slamcmp.estimators.registry import register
 from slamcmp.geometry import wrap_angle
@@ -109,7 +111,11 @@ class GridLocConfig:
     """cell_m [m] and cell_deg [deg]: the resolution; margin_m [m]: around the map's landmarks;
     blur_cells: discretisation noise added to each prediction, in cells (>= 0.5 keeps the
     Fourier shift free of ringing); uniform_mix: fraction of uniform belief mixed in after each
-    prediction; inflate: add the cell's own spread to the sensor variances."""
+    prediction; inflate: add the cell's own spread to the sensor variances; association
+    "auto" (ids where the data give them, the best-matching landmark for id -1), "known" (ids
+    only, -1 ignored as clutter) or "best" (ids unused); match_d2: the floor of a match;
+    match_sigma_bearing_deg: the least bearing noise a match assumes (as mcl's: the heading
+    cell's offset is common to every observation of a step, not independent noise)."""
 
     cell_m: float = option(0.2, gt=0.0)
     cell_deg: float = option(5.0, gt=0.0, le=90.0)
@@ -117,6 +123,9 @@ class GridLocConfig:
     blur_cells: float = option(0.7, ge=0.0)
     uniform_mix: float = option(1e-6, ge=0.0, lt=1.0)
     inflate: bool = True
+    association: str = option("auto", choices=("auto", "known", "best"))
+    match_d2: float = option(16.0, gt=0.0)
+    match_sigma_bearing_deg: float = option(10.0, ge=0.0)
     max_cells: int = option(20_000_000, ge=1)
 
     def __post_init__(self) -> None:
@@ -167,6 +176,7 @@ class GridLocalization:
         self._kt = 2.0 * np.pi * sfft.rfftfreq(nt, d=self.cell_rad)[:, None, None]
         self._cos_t, self._sin_t = np.cos(self.thetas), np.sin(self.thetas)
         self._sensor = info.sensor
+        self._landmark_tables()
         self.belief = self._initial(info, ubox)
         self._k = 0
         x, P = self.estimate()
@@ -239,47 +249,100 @@ class GridLocalization:
             B = (1.0 - cfg.uniform_mix) * B + cfg.uniform_mix / B.size
         self.belief = B
 
+    def _landmark_tables(self) -> None:
+        """Per map landmark and cell (M, X, Y): range r, cos and sin of the world bearing phi,
+        the (inflated) variances and the term -1/2 log vb - 1/vb of :meth:`loglik_terms`."""
+        cfg = self.config
+        dx = self._map[:, 0, None, None] - self.xs[None, :, None]
+        dy = self._map[:, 1, None, None] - self.ys[None, None, :]
+        r = np.hypot(dx, dy)
+        phi = np.arctan2(dy, dx)
+        vr = self._sensor.sigma_range**2 + np.zeros_like(r)
+        vb = self._sensor.sigma_bearing**2 + np.zeros_like(r)
+        if cfg.inflate:
+            c2 = cfg.cell_m**2 / 12.0
+            vr = vr + c2
+            vb = vb + c2 / np.maximum(r, cfg.cell_m) ** 2 + self.cell_rad**2 / 12.0
+        self._lt = {"r": r, "cos": np.cos(phi), "sin": np.sin(phi), "vr": vr, "ivb": 1.0 / vb,
+                    "k": -0.5 * np.log(vb) - 1.0 / vb}
+        vm = np.maximum(vb, math.radians(cfg.match_sigma_bearing_deg) ** 2)
+        self._ltm = dict(self._lt, ivb=1.0 / vm, k=-0.5 * np.log(vm) - 1.0 / vm)
+
     def loglik_terms(self, lid: int, z: FloatArray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """log p(z | cell, m_j) for one observation of landmark ``lid`` as three (X, Y) terms
         (c0, cc, cs): log p = c0 + cc cos(theta_t) + cs sin(theta_t). Gaussian in range; in
         bearing the von Mises form -(1 - cos(b_hat - z_b)) / var_b (equal to
         -(b_hat - z_b)^2 / (2 var_b) to fourth order, periodic without a wrap), expanded with
         cos(phi - theta_t - z_b) = cos(a) cos(theta_t) + sin(a) sin(theta_t), a = phi - z_b."""
-        cfg = self.config
-        lx, ly = self._map[self._index[lid]]
-        dx = lx - self.xs[:, None]
-        dy = ly - self.ys[None, :]
-        r = np.hypot(dx, dy)
-        vr = self._sensor.sigma_range**2
-        vb = self._sensor.sigma_bearing**2 + np.zeros_like(r)
-        if cfg.inflate:
-            c2 = cfg.cell_m**2 / 12.0
-            vr = vr + c2
-            vb = vb + c2 / np.maximum(r, cfg.cell_m) ** 2 + self.cell_rad**2 / 12.0
-        c0 = -0.5 * (r - z[0]) ** 2 / vr - 0.5 * np.log(vb) - 1.0 / vb
-        a = np.arctan2(dy, dx) - z[1]
-        return c0, np.cos(a) / vb, np.sin(a) / vb
+        return self._terms(self._index[lid], z)
+
+    def _terms(self, j: int | slice, z: FloatArray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = self._lt
+        c0 = -0.5 * (t["r"][j] - z[0]) ** 2 / t["vr"][j] + t["k"][j]
+        cb, sb = math.cos(float(z[1])), math.sin(float(z[1]))
+        # a = phi - z_b: cos a = cos phi cos z_b + sin phi sin z_b, sin a = sin phi cos z_b - ...
+        ca = t["cos"][j] * cb + t["sin"][j] * sb
+        sa = t["sin"][j] * cb - t["cos"][j] * sb
+        return c0, ca * t["ivb"][j], sa * t["ivb"][j]
 
     def correct(self, step: Step) -> tuple[np.ndarray, int]:
-        """Step 2: every observation of a known landmark, summed in log space."""
+        """Step 2: every observation, summed in log space: by its landmark id when it has one,
+        else (id -1) by the best-matching landmark of each cell (:meth:`best_match_loglik`)."""
         z = step.z
+        mode = self.config.association
+        ids = np.asarray(step.landmark_id, dtype=np.int64)
         assoc = np.full(z.shape[0], -1, dtype=np.int64)
         terms = None
-        for i, lid in enumerate(np.asarray(step.landmark_id, dtype=np.int64)):
-            if int(lid) == SPURIOUS_ID or int(lid) not in self._index:
-                continue
-            t = self.loglik_terms(int(lid), z[i])
-            terms = t if terms is None else tuple(a + b for a, b in zip(terms, t, strict=True))
-            assoc[i] = int(lid)
+        ll = None
+        for i, lid in enumerate(ids):
+            if mode != "best" and int(lid) in self._index:
+                t = self.loglik_terms(int(lid), z[i])
+                terms = t if terms is None else tuple(a + b for a, b in zip(terms, t,
+                                                                            strict=True))
+                assoc[i] = int(lid)
+            elif mode != "known":
+                li = self.best_match_loglik(z[i])
+                ll = li if ll is None else ll + li
         if terms is not None:
             c0, cc, cs = terms
-            ll = (c0[None] + cc[None] * self._cos_t[:, None, None]
+            lk = (c0[None] + cc[None] * self._cos_t[:, None, None]
                   + cs[None] * self._sin_t[:, None, None])
+            ll = lk if ll is None else ll + lk
+        if ll is not None:
             try:
                 self.belief = correct_log(self.belief, ll)
             except EstimatorError as exc:
                 raise EstimatorError(f"step {self._k}: {exc}") from None
         return assoc, int((assoc >= 0).sum())
+
+    def best_match_loglik(self, z: FloatArray) -> np.ndarray:
+        """log p(z | cell) (T, X, Y) of one observation without an id: the largest of the
+        map landmarks' likelihoods (:meth:`loglik_terms`), floored at the value of a match at
+        the squared Mahalanobis distance ``match_d2`` (clutter, or a cell far from the
+        truth). Only the (landmark, cell) pairs whose range term can beat the floor (an
+        annulus about each landmark) are evaluated over the headings."""
+        nt, nx, ny = self.shape
+        vb0 = max(self._sensor.sigma_bearing**2 + (self.cell_rad**2 / 12.0
+                                                   if self.config.inflate else 0.0),
+                  math.radians(self.config.match_sigma_bearing_deg) ** 2)
+        floor = -0.5 * self.config.match_d2 - 0.5 * math.log(vb0)
+        t = {k: v.reshape(v.shape[0], -1) for k, v in self._ltm.items()}
+        c0 = -0.5 * (t["r"] - z[0]) ** 2 / t["vr"] + t["k"]
+        # the best over headings is c0 + |(cc, cs)| = c0 + 1 / vb: only those pairs go on
+        jm, cell = np.nonzero(c0 + t["ivb"] > floor)
+        out = np.full((nt, nx * ny), floor)
+        if cell.size:
+            cb, sb = math.cos(float(z[1])), math.sin(float(z[1]))
+            cp, sp, ivb = t["cos"][jm, cell], t["sin"][jm, cell], t["ivb"][jm, cell]
+            cc, cs = (cp * cb + sp * sb) * ivb, (sp * cb - cp * sb) * ivb
+            v = (c0[jm, cell][None] + cc[None] * self._cos_t[:, None]
+                 + cs[None] * self._sin_t[:, None])  # (T, K)
+            # several landmarks can reach one cell: the maximum over them, heading by heading
+            order = np.argsort(cell, kind="stable")
+            uc, start = np.unique(cell[order], return_index=True)
+            best = np.maximum.reduceat(v[:, order], start, axis=1)
+            out[:, uc] = np.maximum(out[:, uc], best)
+        return out.reshape(self.shape)
 
     # ---------------------------------------------------------------- estimate
 

@@ -4,19 +4,32 @@ Per step, on arrays of N particles (no Python loop over particles):
 
 1. motion       x_i' = x_i (+) (u (+) n_i), n_i ~ N(0, Q): the sampled odometry motion model
                 (the same right perturbation the data were drawn with).
-2. weighting    log w_i += sum_j log N(z_j; h(x_i', m_j), R): known ids (``association``
-                "known"; spurious ids -1 ignored) or, with unknown ids ("best"), the
-                best-matching landmark of the map for each observation and particle; the log
-                weights are normalised with log-sum-exp.
-3. resampling   when the effective sample size 1 / sum w_i^2 drops below ``resample_ess`` N:
+2. weighting    log w_i += sum_j log N(z_j; h(x_i', m_j), R): by the observation's id when
+                it has one, else (id -1: ids hidden, or clutter) the best-matching landmark of
+                the map for that observation and particle, its squared Mahalanobis distance
+                capped at ``match_d2`` (``association`` "auto"; "known": ids only, "best":
+                ids unused). A match assumes at least ``match_sigma_range`` and
+                ``match_sigma_bearing_deg`` of sensor noise: without an id one observation
+                leaves a thin curve of poses per landmark, which a few thousand particles
+                spread over the map would almost all miss at the sensor's own precision
+                (the filter then collapses onto the few that hit); the log weights are
+                normalised with log-sum-exp.
+3. resampling   when the effective sample size 1 / sum w_i^2 drops below ``resample_ess`` N
+                or, augmented, when w_fast < w_slow (there is something to inject):
                 low-variance (systematic) resampling, then roughening (Gordon et al. 1993:
                 jitter of ``roughening`` E_d N^(-1/3) per dimension, E_d the cloud's extent).
    * augmented MCL (Thrun, Burgard & Fox, Probabilistic Robotics, table 8.3): w_slow and
      w_fast follow the average likelihood with alpha_slow / alpha_fast; at resampling each
      new particle is a uniform random pose in the map's extent with probability
-     max(0, 1 - w_fast / w_slow). The average likelihood is taken per observation (the m-th
-     root of sum_i w_i p(z | x_i) for m observations), so that a step with more landmarks in
-     view does not look like a better fit.
+     max(0, 1 - w_fast / w_slow) (``inject`` "uniform"), or, by default ("observation"),
+     a pose drawn from the step's observations (sensor resetting, Lenser & Veloso 2000:
+     :meth:`MCLocalization._from_observations`); a uniform prior's first cloud is drawn so
+     too at its first observed step, the proposal divided out of the weights. The average
+     likelihood is taken per observation (the m-th root of sum_i w_i p(z | x_i) for m
+     observations), so that a step with more landmarks in view does not look like a better
+     fit; w_slow and w_fast start at the first step's average, not at 0 (from 0, w_slow
+     would need about 1 / alpha_slow = 1000 steps to reach it, and nothing would be injected
+     before).
    * KLD-sampling (Fox 2003): new particles are drawn until their count n reaches
      (k - 1) / (2 eps) (1 - 2 / (9 (k - 1)) + sqrt(2 / (9 (k - 1))) z)^3 for the k bins
      (kld_bin_m x kld_bin_m x kld_bin_deg) they occupy, z the upper 1 - delta quantile of the
@@ -41,7 +54,7 @@ from scipy.special import logsumexp
 
 from slamcmp import EstimatorError
 from slamcmp.datasets.localization import map_extent, uniform_prior_box
-from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, ScenarioInfo, Step
+from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
 from slamcmp.estimators.base import Estimate, StepEstimate
 from slamcmp.estimators.registry import register
 from slamcmp.geometry import wrap_angle
@@ -110,20 +123,49 @@ def range_bearing_loglik(x: FloatArray, lm: FloatArray, z: FloatArray, var: Floa
     return -0.5 * ((r - z[None, :, 0]) ** 2 / var[0] + b * b / var[1])
 
 
+def best_match_loglik(x: FloatArray, lm: FloatArray, z: FloatArray, var: FloatArray,
+                      d2_max: float) -> FloatArray:
+    """Observations without an id: for each particle and observation the best-matching map
+    landmark, log N(z; h(x_i, l_j*), R) without the constant, the squared Mahalanobis distance
+    capped at ``d2_max`` (an observation no landmark explains costs the same anywhere: clutter,
+    or a particle far from the truth). x (N, 3), lm (M, 2), z (m, 2) -> (N, m). One pass per
+    observation over (N, M) arrays of range and bearing computed once."""
+    dx = lm[None, :, 0] - x[:, 0, None]
+    dy = lm[None, :, 1] - x[:, 1, None]
+    r = np.hypot(dx, dy)
+    phi = np.arctan2(dy, dx) - x[:, 2, None]
+    out = np.empty((x.shape[0], z.shape[0]))
+    for i in range(z.shape[0]):
+        b = np.asarray(wrap_angle(phi - z[i, 1]))
+        d2 = (r - z[i, 0]) ** 2 / var[0] + b * b / var[1]
+        out[:, i] = -0.5 * np.minimum(d2.min(axis=1), d2_max)
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class MCLConfig:
-    """particles: the count (fixed without KLD, the first set with it); association "known" |
-    "best"; resample_ess: resample when ESS < this fraction of N; roughening: K of the
+    """particles: the count (fixed without KLD, the first set with it); association "auto"
+    (the data's ids; an observation without one, id -1, matched to its best landmark),
+    "known" (ids only; -1 ignored as clutter) or "best" (every observation matched, ids
+    unused); match_d2: the cap of the squared Mahalanobis distance of a match;
+    match_sigma_range [m] and match_sigma_bearing_deg [deg]: the least sensor noise a match
+    assumes (module docstring); inject: where new particles come from ("observation" |
+    "uniform", module docstring); resample_ess:
+    resample when ESS < this fraction of N; roughening: K of the
     post-resampling jitter (0 = none); augmented: random-particle injection with alpha_slow
     < alpha_fast; kld: KLD-sampling with kld_bin_m / kld_bin_deg, kld_epsilon, kld_z,
     min_particles <= max_particles (a uniform prior starts with max_particles); cluster_bin_m,
     cluster_bin_deg and hypothesis_weight: the hypotheses of the estimate."""
 
     particles: int = option(1000, ge=1)
-    association: str = option("known", choices=("known", "best"))
+    association: str = option("auto", choices=("auto", "known", "best"))
+    match_d2: float = option(16.0, gt=0.0)
+    match_sigma_range: float = option(0.5, ge=0.0)
+    match_sigma_bearing_deg: float = option(10.0, ge=0.0)
+    inject: str = option("observation", choices=("observation", "uniform"))
     resample_ess: float = option(0.5, gt=0.0, le=1.0)
     roughening: float = option(0.2, ge=0.0)
     augmented: bool = True
@@ -134,7 +176,7 @@ class MCLConfig:
     kld_bin_deg: float = option(10.0, gt=0.0)
     kld_epsilon: float = option(0.05, gt=0.0, lt=1.0)
     kld_z: float = option(2.326, gt=0.0)
-    min_particles: int = option(300, ge=1)
+    min_particles: int = option(1000, ge=1)
     max_particles: int = option(20000, ge=1)
     margin_m: float = option(1.0, ge=0.0)
     cluster_bin_m: float = option(1.0, gt=0.0)
@@ -179,6 +221,11 @@ class MCLocalization:
                    min(box[2], ubox[2]), max(box[3], ubox[3]))
         self.box = box
         self._var = np.array([info.sensor.sigma_range**2, info.sensor.sigma_bearing**2])
+        self._var_match = np.maximum(self._var, [cfg.match_sigma_range**2,
+                                                 math.radians(cfg.match_sigma_bearing_deg)**2])
+        self._ubox = ubox
+        self._fresh = ubox is not None and cfg.inject == "observation"
+        self._last_obs: tuple[FloatArray, np.ndarray] | None = None
         if ubox is not None:
             n = cfg.max_particles if cfg.kld else cfg.particles
             self.x = self._uniform(n, ubox)
@@ -209,7 +256,10 @@ class MCLocalization:
         self.x = sample_motion(self.x, np.asarray(step.odometry, np.float64), Q, self.rng)
         assoc = self.weigh(step)
         w = np.exp(self.logw)
-        if effective_sample_size(w) < self.config.resample_ess * w.size:
+        # augmented MCL resamples whenever it would inject (Table 8.3 resamples every step):
+        # else a cloud of even weights (ESS high) would never take in a particle
+        if effective_sample_size(w) < self.config.resample_ess * w.size or (
+                self.config.augmented and self.w_fast < self.w_slow):
             self.resample(w)
         self.counters["particle_steps"] += self.x.shape[0]
         pose, cov, nh = self.estimate()
@@ -241,28 +291,39 @@ class MCLocalization:
         z = step.z
         ids = np.asarray(step.landmark_id, dtype=np.int64)
         assoc = np.full(z.shape[0], -1, dtype=np.int64)
-        if self.config.association == "known":
-            rows = [i for i, lid in enumerate(ids)
-                    if int(lid) != SPURIOUS_ID and int(lid) in self._index]
-            if not rows:
-                return assoc
+        mode = self.config.association
+        labelled = np.array([mode != "best" and int(i) in self._index for i in ids], dtype=bool)
+        matched = ~labelled if mode != "known" else np.zeros_like(labelled)
+        m = int(labelled.sum() + matched.sum())
+        if m == 0:
+            return assoc
+        fixed = np.array([self._index[int(i)] if ok else -1 for i, ok in zip(ids, labelled,
+                                                                           strict=True)],
+                         dtype=np.int64)
+        use = labelled | matched
+        self._last_obs = (z[use], fixed[use])
+        ll = np.zeros(self.x.shape[0])
+        if self._fresh:  # a uniform start: the first particles come from this step's views
+            self._fresh = False
+            self.x, src = self._from_observations(self.x.shape[0], *self._last_obs)
+            self.logw = np.full(self.x.shape[0], -math.log(self.x.shape[0]))
+            ll -= self._single_loglik(src, *self._last_obs)
+        if labelled.any():
+            rows = np.flatnonzero(labelled)
             lm = self._map[[self._index[int(ids[i])] for i in rows]]
-            ll = range_bearing_loglik(self.x, lm, z[rows], self._var).sum(axis=1)
+            ll += range_bearing_loglik(self.x, lm, z[rows], self._var).sum(axis=1)
+            ll -= rows.size * 0.5 * math.log(4.0 * math.pi**2 * self._var[0] * self._var[1])
             assoc[rows] = ids[rows]
-            m = len(rows)
-        else:
-            if z.shape[0] == 0:
-                return assoc
-            ll = np.zeros(self.x.shape[0])
-            for i in range(z.shape[0]):  # best-matching map landmark per particle
-                lli = range_bearing_loglik(self.x, self._map, np.repeat(z[i:i + 1],
-                                           self._map.shape[0], 0), self._var)
-                ll += lli.max(axis=1)
-            m = z.shape[0]
-        ll = ll - m * 0.5 * math.log(4.0 * math.pi**2 * self._var[0] * self._var[1])
+        if matched.any():
+            v = self._var_match
+            ll += best_match_loglik(self.x, self._map, z[matched], v,
+                                    self.config.match_d2).sum(axis=1)
+            ll -= int(matched.sum()) * 0.5 * math.log(4.0 * math.pi**2 * v[0] * v[1])
         # average likelihood per observation: (sum_i w_i p(z | x_i))^(1/m)
         w_avg = math.exp(float(logsumexp(self.logw + ll)) / m)
         a_s, a_f = self.config.alpha_slow, self.config.alpha_fast
+        if self.w_slow == 0.0:  # both start at the first average (from 0, w_slow would take
+            self.w_slow = self.w_fast = w_avg  # ~1 / alpha_slow steps to get there)
         self.w_slow += a_s * (w_avg - self.w_slow)
         self.w_fast += a_f * (w_avg - self.w_fast)
         try:
@@ -272,6 +333,47 @@ class MCLocalization:
         with np.errstate(divide="ignore"):
             self.logw = np.log(w)
         return assoc
+
+    def _new_particles(self, n: int) -> FloatArray:
+        """n new poses: drawn from the last step's observations ("observation", when it had
+        any) or uniform over the map's extent and every heading."""
+        if self.config.inject == "observation" and self._last_obs is not None and \
+                self._last_obs[0].shape[0]:
+            return self._from_observations(n, *self._last_obs)[0]
+        return self._uniform(n, self.box)
+
+    def _from_observations(self, n: int, z: FloatArray, fixed: np.ndarray
+                           ) -> tuple[FloatArray, np.ndarray]:
+        """Sensor resetting (Lenser & Veloso 2000): n poses that explain one observation each:
+        a random observation i of the step, the landmark it names (or, without an id, a random
+        landmark of the map), a uniform heading, the range and bearing with the match noise,
+        the position where the landmark would be seen so. Returns poses (n, 3) and i (n,)."""
+        rng = self.rng
+        i = rng.integers(z.shape[0], size=n)
+        j = np.where(fixed[i] >= 0, fixed[i], rng.integers(self._map.shape[0], size=n))
+        e = rng.standard_normal((n, 2)) * np.sqrt(self._var_match)
+        th = -math.pi + 2.0 * math.pi * rng.random(n)
+        a = th + z[i, 1] + e[:, 1]
+        r = z[i, 0] + e[:, 0]
+        lm = self._map[j]
+        return np.column_stack([lm[:, 0] - r * np.cos(a), lm[:, 1] - r * np.sin(a),
+                                wrap_angle(th)]), i
+
+    def _single_loglik(self, src: np.ndarray, z: FloatArray, fixed: np.ndarray) -> FloatArray:
+        """The log-likelihood term of the observation each particle was drawn from (its
+        proposal), to divide out of its weight: (N,)."""
+        out = np.zeros(self.x.shape[0])
+        for i in range(z.shape[0]):
+            sel = src == i
+            if not sel.any():
+                continue
+            if fixed[i] >= 0:
+                out[sel] = range_bearing_loglik(self.x[sel], self._map[fixed[i]][None],
+                                                z[i:i + 1], self._var)[:, 0]
+            else:
+                out[sel] = best_match_loglik(self.x[sel], self._map, z[i:i + 1],
+                                             self._var_match, self.config.match_d2)[:, 0]
+        return out
 
     # ---------------------------------------------------------------- resampling
 
@@ -290,7 +392,7 @@ class MCLocalization:
         if p_inject > 0.0:
             flag = rng.random(n_draw) < p_inject
             if flag.any():
-                x[flag] = self._uniform(int(flag.sum()), self.box)
+                x[flag] = self._new_particles(int(flag.sum()))
         if cfg.kld:
             n = self._kld_count(x)
             x = x[:n]
@@ -391,5 +493,6 @@ class MCLocalization:
         return mean, P, max(nh, 1)
 
 
-__all__ = ["MCLConfig", "MCLocalization", "effective_sample_size", "kld_bound",
+__all__ = ["MCLConfig", "MCLocalization", "best_match_loglik", "effective_sample_size",
+           "kld_bound",
            "low_variance_indices", "normalise_log_weights", "sample_motion"]

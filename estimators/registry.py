@@ -42,6 +42,7 @@ BUILTIN_MODULES = (
     "slamcmp.estimators.gtsam_fixed_lag",
     "slamcmp.estimators.gtsam_sliding_window",
     "slamcmp.estimators.localization_fg",
+    "slamcmp.estimators.localization_hybrid",
 )
 
 FAMILIES = ("filter", "smoother", "localization")

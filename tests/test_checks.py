@@ -84,7 +84,23 @@ def test_every_rule_names_a_metric_the_metrics_layer_emits(emitted: set[str]) ->
         assert fnmatch.filter(sorted(emitted), pattern), f"rules.toml: {pattern!r} matches nothing"
 
 
-@pytest.mark.parametrize("suite", config.suite_names())
+# Packaged suites whose reference run has not been made yet with the committed command
+# (`slamcmp run SUITE && slamcmp check results/SUITE --rebaseline`); `check` says so.
+NO_BASELINE_YET = {"scaling", "standard"}
+
+
+def test_the_suites_without_a_baseline_are_exactly_the_listed_ones(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    missing = {s for s in config.suite_names() if not packaged_path(s).is_file()}
+    assert missing == NO_BASELINE_YET
+    for suite in sorted(missing):
+        with pytest.raises(UsageError, match=f"no baseline for suite '{suite}': make one from a "
+                                             "reference run with `slamcmp check DIR --rebaseline"):
+            checks.find_baseline(suite, None)
+
+
+@pytest.mark.parametrize("suite", sorted(set(config.suite_names()) - NO_BASELINE_YET))
 def test_every_packaged_suite_has_a_baseline_whose_rows_load(
     suite: str, emitted: set[str]
 ) -> None:
@@ -93,8 +109,8 @@ def test_every_packaged_suite_has_a_baseline_whose_rows_load(
     assert {r.metric for r in b.rows} <= emitted
     s = config.load_suite(suite)  # the suite file still describes the run the baseline came from
     assert b.config["seeds"] == s.seeds and b.config["root_seed"] == s.root_seed
-    assert [e["name"] for e in b.config["estimators"]] == [e.name for e in s.estimators]
-    assert [sc["name"] for sc in b.config["scenarios"]] == [sc.name for sc in s.scenarios]
+    assert {e["name"] for e in b.config["estimators"]} == {e.name for e in s.estimators}
+    assert {sc["name"] for sc in b.config["scenarios"]} == {sc.name for sc in s.scenarios}
     rules = load_rules()
     assert all(rules.covers(r.metric, r.phase) for r in b.rows)
 
@@ -257,8 +273,59 @@ def test_config_difference_says_what_differs_in_one_line() -> None:
         "scenario loop recipe differs: steps 600 vs 700")
     assert config_difference(changed(metrics={"rpe_delta_steps": 10, "alpha": 0.3}), base) == (
         "metric options differ: alpha 0.3 vs (not set)")
-    assert config_difference(changed(estimators=[]), base) == "run has no estimator ekf (run " \
-        "estimators: none)"
+    ukf = [{"name": "ukf", "kind": "ukf", "options": {}}]
+    assert config_difference(changed(estimators=ukf), base) == (
+        "estimator ukf is not in the baseline (baseline estimators: ekf)")
+    two = base | {"estimators": [*base["estimators"], {"name": "isam2", "kind": "isam2",
+                                                        "options": {}}]}
+    assert config_difference(base, two) is None  # a run of part of the suite
+    assert config_difference(changed(estimators=est), two) == (
+        "estimator ekf options differ: gate_prob 0.95 vs 0.99")
+
+
+def test_a_run_of_part_of_the_suite_is_checked_on_its_rows(
+    tiny: tuple[Path, Path], tmp_path: Path
+) -> None:
+    suite, run_dir = tiny
+    bl = tmp_path / "tiny.json"
+    assert main(["check", str(run_dir), "--rebaseline", "--baseline", str(bl)]) == 0
+    part = tmp_path / "ekf-only"
+    runner.run_suite(suite, estimators=["ekf"], executor="serial", out=part, report=False,
+                     progress="none")
+    outcome = checks.check(part, baseline=bl)
+    assert outcome.passed
+    assert {r.estimator for r in outcome.results} == {"ekf"}
+    full = checks.check(run_dir, baseline=bl)
+    assert len(outcome.results) == len([r for r in full.results if r.estimator == "ekf"])
+    assert outcome.notes[-1] == ("a run of part of the suite: checked 1 of 1 scenarios and 1 of "
+                                 "2 estimators (ekf)")
+
+
+def test_a_baseline_grows_by_merging_a_run_of_a_new_estimator(
+    tiny: tuple[Path, Path], tmp_path: Path
+) -> None:
+    suite, run_dir = tiny
+    full = tmp_path / "full.json"
+    checks.rebaseline(run_dir, out=full)
+    grown = tmp_path / "grown.json"
+    first = tmp_path / "ekf-only"
+    runner.run_suite(suite, estimators=["ekf"], executor="serial", out=first, report=False,
+                     progress="none")
+    checks.rebaseline(first, out=grown)  # the suite before it had batch
+    with pytest.raises(UsageError, match="is not in the baseline"):
+        checks.check(run_dir, baseline=grown)
+    path, merged = checks.rebaseline(run_dir, out=grown, merge=True)  # batch beside ekf
+    ref = load_baseline(full)
+    assert merged.config_digest == ref.config_digest
+    assert sorted(r.to_dict().items() for r in merged.rows) == sorted(
+        r.to_dict().items() for r in ref.rows)
+    assert checks.check(run_dir, baseline=grown).passed
+    other = tmp_path / "one-seed"
+    runner.run_suite(suite, seeds=1, estimators=["ekf"], executor="serial", out=other,
+                     report=False, progress="none")
+    with pytest.raises(UsageError, match="cannot merge into the baseline .*: run has 1 seeds, "
+                                         "baseline 2 seeds"):
+        checks.rebaseline(other, out=grown, merge=True)
 
 
 def test_rebaseline_refusals_and_bad_files(tiny: tuple[Path, Path], tmp_path: Path) -> None:

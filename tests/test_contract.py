@@ -208,8 +208,8 @@ def test_options_have_one_error_form() -> None:
                                           r"association, gate_prob"):
         registry.make("ekf", {"gate": 0.5})
     with pytest.raises(OptionError, match="option 'association' must be one of known, nn, "
-                                          "got 'jcbb'"):
-        registry.make("ekf-fej", {"association": "jcbb"})
+                                          "jcbb, got 'bogus'"):
+        registry.make("ekf-fej", {"association": "bogus"})
     with pytest.raises(OptionError, match="option 'map_management' must be true/false, got 1"):
         registry.make("ekf", {"map_management": 1})
     with pytest.raises(OptionError, match="new_landmark_prob' must exceed gate_prob"):

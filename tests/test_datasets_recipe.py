@@ -86,9 +86,10 @@ to = [1.0, 2.0]
 BAD_RECIPES = [
     # unknown key: at the top, in a table, in an event; the allowed ones listed
     ("stepz = 3", "unknown key 'stepz'; keys: name, purpose, dt, steps, speed, trajectory, "
-     "landmarks, sensor, odometry, prior, closure, landmark_events, base"),
+     "landmarks, sensor, odometry, prior, closure, landmark_events, localization, base"),
     ("[sensor]\nmax_rang = 3.0", "[sensor]: unknown option 'max_rang'; options: max_range, "
-     "min_range, fov_deg, sigma_range, sigma_bearing, detection_prob, spurious_rate"),
+     "min_range, fov_deg, sigma_range, sigma_bearing, detection_prob, spurious_rate, "
+     "outlier_id_rate, outlier_gross_rate"),
     ("[trajectory]\nfoo = 1", "[trajectory]: unknown option 'foo'; options: kind, radius, "
      "width, height, corner_radius, length, block, route, points"),
     ("[[landmark_events]]\nstep = 5\nlandmark_id = 1\nx = 1",
@@ -120,7 +121,7 @@ BAD_RECIPES = [
     ("[trajectory]\nkind = \"spiral\"", "[trajectory]: option 'kind' must be one of circle, "
      "loop, figure8, corridor, waypoints, manhattan, got 'spiral'"),
     ("base = \"nosuch\"", "option 'base' must be one of loop, circle, corridor, dense, figure8, "
-     "manhattan, sparse, vanishing, got 'nosuch'"),
+     "global, kidnap, manhattan, sparse, track, vanishing, got 'nosuch'"),
     # cross-field rules (in the table's check()) and rules that need the whole recipe
     ("[sensor]\nmin_range = 0.1\nsigma_range = 0.1", "[sensor]: option 'min_range' must be >= 5 "
      "sigma_range = 0.5 (so a noisy range stays > 0), got 0.1"),

@@ -11,8 +11,8 @@ from scipy.stats import chi2
 from test_ekf_support import circle_scenario, pose_nees
 
 from slamcmp import EstimatorError
-from slamcmp.estimators import registry
 from slamcmp.datasets.types import KnownMap
+from slamcmp.estimators import registry
 from slamcmp.estimators.base import run_estimator
 from slamcmp.estimators.ekf_localization import EKFLocalization, EKFLocConfig
 from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig

@@ -16,8 +16,8 @@ from slamcmp import geometry as geo
 from slamcmp.datasets.types import Observations, Scenario, ScenarioInfo, SensorSpec, Step
 from slamcmp.estimators import registry
 from slamcmp.estimators.base import TruthOracle, run_estimator
-from slamcmp.estimators.ekf_perf import random_state
 from slamcmp.estimators.ekf_linalg import sym_rank_update
+from slamcmp.estimators.ekf_perf import random_state
 from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
 from slamcmp.estimators.ekf_variants import FEJEKF, IdealEKF, _j1_from_displacement
 from slamcmp.validate import OptionError
@@ -440,7 +440,7 @@ def test_registry_builds_the_three_variants():
     assert registry.get("ekf-ideal").oracle and not registry.get("ekf-fej").oracle
     assert registry.resolved_options("ekf")["gate_prob"] == 0.99
     with pytest.raises(OptionError, match="option 'association' must be one of known, nn"):
-        registry.make("ekf", {"association": "jcbb"})
+        registry.make("ekf", {"association": "bogus"})
 
 
 # ------------------------------------------------------------------ errors

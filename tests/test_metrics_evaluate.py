@@ -119,7 +119,7 @@ class DeadReckoning:
     def __init__(self, q_scale: float = 1.0) -> None:
         self.q_scale = q_scale
 
-    def reset(self, info):
+    def reset(self, info, rng):
         self.x = [info.prior_mean.copy()]
         self.P = [info.prior_cov.copy()]
         self.lm: dict[int, np.ndarray] = {}

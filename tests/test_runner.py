@@ -220,7 +220,7 @@ def test_resume_refuses_another_configuration(
         (
             "seeds = 1\n[[scenario]]\nname='x'\nsource='loop'\n[[estimator]]\nname='ekf'\n"
             "options = { association = 'bogus' }\n",
-            "option 'association' must be one of known, nn, got 'bogus'",
+            "option 'association' must be one of known, nn, jcbb, got 'bogus'",
             3,
         ),
     ],

@@ -20,6 +20,8 @@ Metric names (``{a}`` = "ate" without alignment, "ate_se2" with SE(2) alignment;
   map_rmse_m, map_err_mean_m, map_err_max_m, landmarks_{estimated,mapped,missed,spurious,
   duplicate}, nees_landmark_mean, nees_landmark_frac_inside, nees_map, nees_map_dof,
   nees_map_per_dof, assoc_precision, assoc_recall                             (final)
+  outliers, outliers_accepted(_frac), inliers_rejected(_frac)  (final; with truth, when the
+  scenario has outliers or landmark events: :func:`_outlier_rows`)
   loop_n_closures, loop_err_drop_ratio, loop_nees_jump, loop_correction_m,
   loop_revision_max_m                                                         (online, medians)
   time_per_step_{median,p95,max}_s, time_steps_total_s (online); time_finish_s,
@@ -216,6 +218,30 @@ def _map_rows(out: _Rows, scenario: Scenario, run: EstimatorRun, alpha: float) -
         out.add("nees_map_per_dof", total / dof if dof else math.nan, "1", "final")
 
 
+#: d2 (2 dof) beyond which an observation does not fit the true world (P = 1e-9 for an inlier)
+OUTLIER_D2 = 41.45
+
+
+def _outlier_rows(out: _Rows, scenario: Scenario, run: EstimatorRun) -> None:
+    """outliers, outliers_accepted(_frac), inliers_rejected(_frac) from the truth labels of
+    :func:`slamcmp.metrics.trajectory.outlier_labels`; only on scenarios with ground truth that
+    have outliers or landmark events (moved / vanished landmarks)."""
+    if scenario.poses_true is None or scenario.landmarks_true is None:
+        return
+    o = scenario.observations
+    lab = traj.outlier_labels(o.step, o.landmark_id, np.column_stack([o.range, o.bearing]),
+                              scenario.poses_true, scenario.landmarks_at, scenario.sensor.R,
+                              OUTLIER_D2)
+    if not (lab.any() or scenario.landmark_events):
+        return
+    sc = traj.outlier_scores(run.final_associations, lab)
+    out.add("outliers", sc.n_outliers, "count", "final")
+    out.add("outliers_accepted", sc.outliers_accepted, "count", "final")
+    out.add("outliers_accepted_frac", sc.outliers_accepted_frac, "1", "final")
+    out.add("inliers_rejected", sc.inliers_rejected, "count", "final")
+    out.add("inliers_rejected_frac", sc.inliers_rejected_frac, "1", "final")
+
+
 def evaluate(
     scenario: Scenario,
     run: EstimatorRun,
@@ -262,6 +288,7 @@ def evaluate(
         out.add("chi2_per_dof_lower", lo, "1", "final")
         out.add("chi2_per_dof_upper", hi, "1", "final")
     _map_rows(out, scenario, run, opt.alpha)
+    _outlier_rows(out, scenario, run)
     if scenario.closures and (run.has_online or run.revisions):
         table = closure_table(scenario, run, opt.closure_window)
         for metric, (value, unit) in closure_summary(table).items():

@@ -1,4 +1,4 @@
-"""Trajectory and map error: ATE, RPE, landmark map error, association scores.
+"""Trajectory and map error: ATE, RPE, landmark map error, association and outlier scores.
 
 All functions are pure and take plain arrays. Poses are ``(N, 3)`` ``[x, y, theta]`` (world
 frame, metres / radians); landmarks ``(M, 2)`` metres.
@@ -464,6 +464,75 @@ def association_scores(
         n_labelled=nl,
         n_real=nr,
     )
+
+
+@dataclass(frozen=True)
+class OutlierScores:
+    """Outlier rejection against truth labels, per observation.
+
+    An observation is an OUTLIER when it does not fit the world it was made in: clutter (id
+    -1), or d2 = v^T R^-1 v > threshold with v = z - h(x_true_k, l_true_id(k)) (the reported
+    id's true position at that step; wrong-id and gross-error outliers), or its landmark is
+    absent at that step. accepted: the estimator used it (final association >= 0).
+    outliers_accepted / inliers_rejected: counts; *_frac: over outliers / inliers (NaN when
+    there are none).
+    """
+
+    n_outliers: int
+    n_inliers: int
+    outliers_accepted: int
+    inliers_rejected: int
+
+    @property
+    def outliers_accepted_frac(self) -> float:
+        return self.outliers_accepted / self.n_outliers if self.n_outliers else float("nan")
+
+    @property
+    def inliers_rejected_frac(self) -> float:
+        return self.inliers_rejected / self.n_inliers if self.n_inliers else float("nan")
+
+
+def outlier_labels(
+    steps: ArrayLike, ids: ArrayLike, z: ArrayLike, poses_true: ArrayLike,
+    landmarks_at, R: ArrayLike, threshold: float,
+) -> Array:
+    """(K,) bool, True for outliers (see :class:`OutlierScores`). steps, ids (K,); z (K, 2)
+    [range, bearing]; poses_true (N+1, 3); landmarks_at(k) -> {id: (2,)} true positions at
+    step k; R (2, 2) the sensor covariance; threshold on d2 (2 dof)."""
+    from slamcmp.geometry import range_bearing, wrap_angle
+
+    st = np.asarray(steps, dtype=np.int64)
+    gi = np.asarray(ids, dtype=np.int64)
+    Z = np.asarray(z, dtype=np.float64).reshape(-1, 2)
+    X = np.asarray(poses_true, dtype=np.float64)
+    Rinv = np.linalg.inv(np.asarray(R, dtype=np.float64))
+    out = np.zeros(st.shape[0], dtype=bool)
+    cache: dict[int, dict[int, Array]] = {}
+    for r in range(st.shape[0]):
+        if gi[r] < 0:
+            out[r] = True
+            continue
+        k = int(st[r])
+        if k not in cache:
+            cache.clear()
+            cache[k] = landmarks_at(k)
+        pos = cache[k].get(int(gi[r]))
+        if pos is None:
+            out[r] = True
+            continue
+        v = Z[r] - range_bearing(X[k], pos)
+        v[1] = wrap_angle(v[1])
+        out[r] = bool(v @ Rinv @ v > threshold)
+    return out
+
+
+def outlier_scores(associations: ArrayLike, outliers: ArrayLike) -> OutlierScores:
+    """Outliers accepted and inliers rejected (:class:`OutlierScores`)."""
+    a = np.asarray(associations, dtype=np.int64) >= 0
+    o = np.asarray(outliers, dtype=bool)
+    if a.shape != o.shape:
+        raise InputError(f"outlier_scores: {a.shape[0]} associations for {o.shape[0]} labels")
+    return OutlierScores(int(o.sum()), int((~o).sum()), int((a & o).sum()), int((~a & ~o).sum()))
 
 
 def trajectory_difference(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:

@@ -2,12 +2,12 @@
 scenario, and a comparison of its marginal factor with an exact Schur complement.
 
 Data: the catalogue's ``circle`` scenario (5 laps of a 10 m circle, 20 landmarks, dt = 1 s),
-root seed 2010, trial 11 (the consistency suite's trial 11). Estimators: ``fixed-lag`` (GTSAM's
-IncrementalFixedLagSmoother, lag 10 s, every landmark re-stamped each update), ``isam2`` and
-``sliding-window`` (ours, the same window, first-estimate marginalisation) on the same data.
+root seed 2010, trial 11 (the consistency suite's trial 11). Estimator: ``fixed-lag`` (GTSAM's
+IncrementalFixedLagSmoother, lag 10 s, every landmark re-stamped each update).
 
-What to look at: the online position error of ``fixed-lag`` goes from 0.84 m at step 864 to
-17.6 m at step 871, while ``isam2`` and ``sliding-window`` stay below 2 m. For the steps around
+What to look at: the online position error of ``fixed-lag`` (column "err m") goes from 0.84 m
+at step 864 to 17.6 m at step 871 (``isam2`` and ``sliding-window`` on the same data stay near
+2 m at most: ``slamcmp run consistency --estimator ...``). For the steps around
 the failure this script rebuilds, for each update k of the IncrementalFixedLagSmoother, the
 information form (H, g) of its window after the update, from its own factors (its marginal
 factors included) linearised at its own linearisation point theta_k, and compares it with the
@@ -15,7 +15,13 @@ exact marginal: the factors it had before update k plus the factors of step k, l
 the same theta_k, with the poses that left at update k eliminated by a dense Schur complement
 (:func:`slamcmp.estimators.gtsam_marginal.schur_marginal`). theta_k of the leaving pose is
 rebuilt with iSAM2's own rule (relinearised when its previous delta exceeds the threshold) and
-checked on every other variable against the smoother's theta_k.
+checked on every other variable against the smoother's theta_k ("theta chk" 0).
+
+The finding: "dH rel" / "dg rel" are 1e-17 (the same system) at every update where the leaving
+pose is not due for relinearisation, and 1e-3 / 1e-2 from step 865 on, where it is ("leaving
+relin" yes); "dH stale", the comparison with the Schur complement taken with the leaving pose
+at its PREVIOUS linearisation point, is 1e-17 throughout: GTSAM marginalises the leaving pose
+at a stale point. "dstep m" is how far apart the Gauss-Newton steps of the two systems are.
 
     python -m slamcmp.repro.fixed_lag_jump [--trial 11] [--first 855] [--last 872]
 """
