@@ -58,26 +58,29 @@ class EKFLocalization:
         self.config = config if config is not None else EKFLocConfig()
         self._map_ids = np.zeros(0, dtype=np.int64)
         self._map = np.zeros((0, 2))
-        self._map_set_by_hand = False
+        self._given: tuple[np.ndarray, np.ndarray] | None = None  # set_map's, over the scenario's
 
     def set_map(self, ids: np.ndarray, positions: np.ndarray) -> None:
-        """The known map: ids (M,) and positions (M, 2) [m]."""
+        """The known map: ids (M,) and positions (M, 2) [m]; used instead of the scenario's."""
         ids = np.asarray(ids, dtype=np.int64)
         pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
         if ids.shape[0] != pos.shape[0]:
             raise UsageError(f"ekf-loc map: {ids.shape[0]} ids for {pos.shape[0]} positions")
-        self._map_ids, self._map = ids.copy(), pos.copy()
-        self._index = {int(i): j for j, i in enumerate(ids)}
-        self._map_set_by_hand = True
+        self._given = (ids.copy(), pos.copy())
+        self._use_map(*self._given)
+
+    def _use_map(self, ids: np.ndarray, positions: np.ndarray) -> None:
+        self._map_ids = np.asarray(ids, dtype=np.int64).copy()
+        self._map = np.asarray(positions, dtype=np.float64).reshape(-1, 2).copy()
+        self._index = {int(i): j for j, i in enumerate(self._map_ids)}
 
     # ---------------------------------------------------------------- protocol
 
     def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
         """Start from the prior with the scenario's known map (or the one given by set_map);
         deterministic (``rng`` is not used)."""
-        if info.known_map is not None and not self._map_set_by_hand:
-            self.set_map(info.known_map.ids, info.known_map.positions)
-            self._map_set_by_hand = False
+        if self._given is None and info.known_map is not None:
+            self._use_map(info.known_map.ids, info.known_map.positions)
         if self._map_ids.size == 0:
             raise EstimatorError(f"ekf-loc: scenario {info.name!r} gives no landmark map "
                                  "(a localization scenario has a known map)")
