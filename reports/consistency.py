@@ -39,7 +39,8 @@ def consistency_study(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str
                                                 (data.anees_curve(sc, e, ph, "head"), xh))):
                 if curve is None:
                     continue
-                F.plot_series_on_axes(axes[i, j], curve.steps, curve.anees, c, e)
+                F.plot_series_on_axes(axes[i, j], curve.steps, curve.anees, c, e,
+                                      **F.line_style(e))
                 if cross is not None and cross.first_above_step is not None:
                     axes[i, j].axvline(cross.first_above_step, color=c, lw=0.8, ls=":")
                 old = bands.get((i, j))
@@ -80,7 +81,7 @@ def consistency_study(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str
                   f"Average NEES over {len(sc.seeds)} seeds of the pose (top) and heading "
                   f"(bottom), online and final, with the {cov} chi-square bounds; dotted "
                   "vertical lines: the step from which an estimator stays above the band.")
-    sentences += ordering_sentences(rows, data.kinds)
+    sentences += ordering_sentences(rows, data.kinds, huang=huang_study(data.manifest))
     return {"figure": f, "rows": rows, "sentences": sentences, "n_seeds": len(sc.seeds),
             "coverage": cov}
 
@@ -127,8 +128,21 @@ def _label_of_kind(kind: str, labels: set[str], kinds: dict[str, str]) -> str | 
     return mine[0] if len(mine) == 1 else None
 
 
-def ordering_sentences(rows: list[dict[str, Any]], kinds: dict[str, str]) -> list[str]:
-    """Comparisons the literature makes, stated only as the numbers come out."""
+def huang_study(manifest: dict[str, Any]) -> bool:
+    """The suite was built for the study of Huang et al. (its config says ``study =
+    "huang2010"``, or its summary names Huang): only then is their ordering tested."""
+    cfg = manifest.get("config") or {}
+    if str(cfg.get("study", "")).lower().startswith("huang"):
+        return True
+    text = f"{cfg.get('summary', '')} {manifest.get('summary', '')}"
+    return "huang" in text.lower()
+
+
+def ordering_sentences(rows: list[dict[str, Any]], kinds: dict[str, str], *,
+                       huang: bool = False) -> list[str]:
+    """The estimators ordered by distance of the pose ANEES to 3, per phase; on a suite built
+    for Huang et al.'s study (``huang``) also whether their predicted ordering holds, with
+    the three numbers it rests on."""
     out = []
     for ph in PHASES:
         val = {r["estimator"]: float(r["anees_pose_value"]) for r in rows
@@ -140,10 +154,13 @@ def ordering_sentences(rows: list[dict[str, Any]], kinds: dict[str, str]) -> lis
         out.append(f"{ph}: closest to the expected pose ANEES of 3 first: "
                    + ", ".join(f"{k} {fmt(val[k])}" for k in order) + ".")
         ideal, fej, ekf = (_label_of_kind(k, set(val), kinds) for k in HUANG_KINDS)
-        if ideal is not None and fej is not None and ekf is not None:
+        if huang and ideal is not None and fej is not None and ekf is not None:
             d = {k: abs(math.log(val[k] / 3.0)) for k in (ideal, fej, ekf)}
             holds = d[ideal] <= d[fej] < d[ekf]
-            out.append(f"{ph}: the ordering Huang et al. predict (ideal EKF at least as close "
-                       f"to 3 as FEJ-EKF, FEJ-EKF closer than the standard EKF) "
-                       f"{'holds' if holds else 'does not hold'} in this run.")
+            out.append(f"{ph}: Huang et al. predict the ideal EKF at least as close to 3 as "
+                       f"the FEJ-EKF and the FEJ-EKF closer than the standard EKF; here "
+                       f"{ideal} {fmt(val[ideal])}, {fej} {fmt(val[fej])}, {ekf} "
+                       f"{fmt(val[ekf])} (|log(ANEES / 3)| {fmt(d[ideal])}, "
+                       f"{fmt(d[fej])}, {fmt(d[ekf])}): the ordering "
+                       f"{'holds' if holds else 'does not hold'}.")
     return out

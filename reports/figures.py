@@ -33,6 +33,31 @@ DEAD_RECKONING_COLOUR = "#7f7f7f"
 _EXTRA = ["#8C564B", "#17BECF", "#9467BD", "#E377C2", "#7F7F00"]
 
 
+# A dash pattern, marker and width per estimator, so lines that coincide (isam2 online under
+# fixed-lag, isam2 final under batch) stay visible: wide solid lines drawn first, narrower
+# dashed ones over them, hollow markers spread along each line.
+_LINE_STYLES: dict[str, tuple[object, str | None, float, int]] = {
+    "ekf": ("-", None, 1.5, 3),
+    "ekf-fej": ((0, (5, 2)), "v", 1.3, 4),
+    "ekf-ideal": ((0, (1, 1.4)), "D", 1.3, 5),
+    "ekf-loc": ("-.", "P", 1.3, 4),
+    "isam2": ("-", "o", 2.6, 2),
+    "fixed-lag": ((0, (4, 1.6)), "s", 1.4, 6),
+    "sliding-window": ((0, (6, 1.5, 1, 1.5)), "X", 1.3, 6),
+    "batch": ((0, (1.5, 1.2)), "^", 1.5, 7),
+}
+_EXTRA_DASHES = ((0, (3, 1, 1, 1)), (0, (7, 2)), (0, (2, 2)), "-.", (0, (5, 1, 1, 1, 1, 1)))
+
+
+def line_style(name: str) -> dict[str, object]:
+    """Keyword arguments of :func:`plot_series_on_axes` that tell estimator ``name``'s line
+    apart from the others: ls, marker, lw, zorder (stable for names not in the table)."""
+    ls, marker, lw, z = _LINE_STYLES.get(name, (
+        _EXTRA_DASHES[sum(map(ord, name)) % len(_EXTRA_DASHES)],
+        MAP_MARKERS[sum(map(ord, name)) % len(MAP_MARKERS)], 1.3, 6))
+    return {"ls": ls, "marker": marker, "lw": lw, "zorder": z}
+
+
 def estimator_colour(name: str) -> str:
     """The colour of an estimator (a stable fallback for names not in the table)."""
     if name in ESTIMATOR_COLOURS:
@@ -193,6 +218,31 @@ def plot_estimate_on_axes(
             plot_ellipses_on_axes(ax, landmarks, landmark_covs, colour)
 
 
+ERROR_CMAP = "plasma"
+
+
+def plot_error_track_on_axes(ax: Axes, poses: np.ndarray, truth: np.ndarray, norm: object,
+                             *, lw: float = 2.2, cmap: str = ERROR_CMAP) -> object:
+    """The estimated trajectory poses (N+1, 3) coloured by its position error against truth
+    (N+1, 3) [m] on the shared colour scale ``norm``; returns the LineCollection (for a
+    colour bar). Segments with a non-finite end are left out."""
+    from matplotlib.collections import LineCollection
+
+    p = np.asarray(poses, dtype=np.float64)[:, :2]
+    t = np.asarray(truth, dtype=np.float64)[:, :2]
+    n = min(len(p), len(t))
+    p, t = p[:n], t[:n]
+    err = np.hypot(*(p - t).T)
+    seg = np.stack([p[:-1], p[1:]], axis=1)
+    keep = np.all(np.isfinite(seg), axis=(1, 2))
+    mid = 0.5 * (err[:-1] + err[1:])
+    lc = LineCollection(seg[keep], cmap=cmap, norm=norm, linewidths=lw, zorder=4,
+                        capstyle="round")
+    lc.set_array(mid[keep])
+    ax.add_collection(lc)
+    return lc
+
+
 def plot_closure_points_on_axes(ax: Axes, xy: np.ndarray, *, label: str = "loop closure") -> None:
     """Mark loop-closure events at the (true) robot positions xy (C, 2)."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -225,10 +275,19 @@ def plot_band_on_axes(ax: Axes, x: np.ndarray, lower: np.ndarray | float,
 
 
 def plot_series_on_axes(ax: Axes, x: np.ndarray, y: np.ndarray, colour: str, label: str,
-                        *, lw: float = 1.3, ls: str = "-", alpha: float = 1.0) -> None:
-    """A line y(x); NaNs leave gaps."""
+                        *, lw: float = 1.3, ls: object = "-", alpha: float = 1.0,
+                        marker: str | None = None, zorder: float = 3,
+                        n_markers: int = 10) -> None:
+    """A line y(x); NaNs leave gaps. ``marker``: about ``n_markers`` hollow markers along
+    the line, at points shifted by the line's zorder so two lines' markers do not stack."""
+    kw: dict[str, object] = {}
+    n = len(np.asarray(x))
+    if marker and n:
+        every = max(1, n // max(1, n_markers))
+        kw = {"marker": marker, "markevery": (int(zorder * every // 7) % every, every),
+              "ms": 4.5, "mfc": "white", "mew": 1.0}
     ax.plot(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), color=colour,
-            lw=lw, ls=ls, alpha=alpha, label=label, zorder=3)
+            lw=lw, ls=ls, alpha=alpha, label=label, zorder=zorder, **kw)
 
 
 def use_log_if_spans_decades(ax: Axes, values: np.ndarray, *, decades: float = 1.5,
@@ -314,8 +373,10 @@ def plot_before_after_on_axes(
     before: Sequence[np.ndarray],
     after: Sequence[np.ndarray],
     colours: Sequence[str],
+    labels: tuple[str, str] = ("just before", "just after"),
 ) -> None:
-    """Value just before (hollow) and just after (filled) each closure, grouped by estimator.
+    """Value just before (hollow) and just after (filled) each closure, grouped by estimator
+    (``labels``: the legend entries of the two).
 
     before[i], after[i] (C,): the values of estimator i at the C closures; an arrow joins each
     pair. Log y-axis when the values span decades.
@@ -337,8 +398,8 @@ def plot_before_after_on_axes(
     ax.grid(axis="x", visible=False)
     if allv:
         use_log_if_spans_decades(ax, np.concatenate(allv), decades=1.0)
-    ax.scatter([], [], s=30, facecolors="white", edgecolors="black", label="just before")
-    ax.scatter([], [], s=30, color="black", label="just after")
+    ax.scatter([], [], s=30, facecolors="white", edgecolors="black", label=labels[0])
+    ax.scatter([], [], s=30, color="black", label=labels[1])
     ax.legend(loc="best")
 
 

@@ -1,7 +1,17 @@
-"""The headline table: one row per scenario and estimator, one column per headline metric,
-the best value per column and scenario marked (oracle references are not ranked). Each cell
-is the number that stands for the metric in metrics.csv (the cross-seed row, else the mean
-over seeds: :func:`slamcmp.metrics.summary.representative_value`)."""
+"""The headline table: one row per scenario, estimator and phase that differs (a filter's
+online and final estimates are the same, so it gets one "online = final" row), one column per
+headline metric. Each cell is the number that stands for the metric in metrics.csv (the
+cross-seed row, else the mean over seeds: :func:`slamcmp.metrics.summary.representative_value`).
+
+Best marks compare like with like and only beyond the seed spread: a column ranks the online
+rows among themselves and the final rows among themselves (an "online = final" row takes part
+in both), cost has one column for step() (estimators with an online estimate) and one that
+includes finish() amortised over the steps (every estimator), and a row is marked only when
+it leads and is lower than every other row of its ranking beyond the seed spread
+(:func:`slamcmp.reports.stats.rank`). Oracle references and map-given localization
+estimators are shown in italics and never ranked. ANEES is not ranked: its verdict says
+whether it is consistent.
+"""
 
 from __future__ import annotations
 
@@ -10,111 +20,165 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
+from slamcmp.metrics.summary import ALL_SEEDS
+from slamcmp.reports.data import RunData, Scenario
+from slamcmp.reports.stats import percent, rank
+from slamcmp.reports.text import pct
+from slamcmp.reports.verdicts import ATE, STEP_TIME, amortised, ranked_estimators
 
-from slamcmp.reports.data import PHASES, RunData, Scenario
-from slamcmp.reports.text import fmt, pct
+ONLINE, FINAL, BOTH = "online", "final", "online = final"
 
-Cell = tuple[float | None, str, bool]  # value, note shown beside it, marked best
+
+@dataclass(frozen=True)
+class Cell:
+    """value (None: not recorded), note shown beside it, best: "" or the ranking in which the
+    row is marked best ("online", "final", or "online and final")."""
+
+    value: float | None
+    note: str = ""
+    best: str = ""
 
 
 @dataclass(frozen=True)
 class Column:
-    """A headline column: key, label and unit shown, how to get a cell, which way is better
-    ("lower", "higher", "dof": closest to 3, None: not ranked), a note under the label and
-    the source line printed below the table."""
+    """A headline column: key, label and unit shown, which phases it applies to (a row of
+    phase BOTH counts as online and final), per-seed values of a row (for ranking), the cell
+    value, which way is better ("lower", "higher", None: not ranked), and the definition
+    shown as the header's tooltip and in the footnote."""
 
     key: str
     label: str
     unit: str
-    get: Callable[[RunData, Scenario, str], Cell]
-    better: str | None = "lower"
-    note: str = ""
-    source: str = ""
-
-    def score(self, v: float) -> float:
-        if self.better == "higher":
-            return -v
-        if self.better == "dof":
-            return abs(math.log(max(v, 1e-300) / 3.0))
-        return v
+    phases: tuple[str, ...]
+    seeds: Callable[[RunData, Scenario, str, str], dict[int, float]]
+    cell: Callable[[RunData, Scenario, str, str], Cell]
+    better: str | None
+    definition: str
 
 
-def _metric_col(names: tuple[str, ...], phases: tuple[str, ...] = ("final", "online"),
-                scale: float = 1.0) -> Callable[[RunData, Scenario, str], Cell]:
-    """A headline cell from metrics.csv: the first of ``names`` (exact, or a regular
-    expression when it starts with ``^``) found in the first phase of ``phases`` that has it."""
-    def get(d: RunData, sc: Scenario, e: str) -> Cell:
-        v, ph = d.metric_value(sc.name, e, names, phases)
-        return (None if v is None else v * scale), ph, False
-    return get
+def _metric(names: tuple[str, ...], scale: float = 1.0):
+    def seeds(d: RunData, sc: Scenario, e: str, ph: str) -> dict[int, float]:
+        for n in names:
+            v = d.seed_values(sc.name, e, ph, n)
+            if any(math.isfinite(x) for x in v.values()):
+                return {s: scale * x for s, x in v.items()}
+        return {}
+
+    def cell(d: RunData, sc: Scenario, e: str, ph: str) -> Cell:
+        v, _ = d.metric_value(sc.name, e, names, (ph,))
+        return Cell(None if v is None else scale * v)
+    return seeds, cell
 
 
-def _anees_col(d: RunData, sc: Scenario, e: str) -> Cell:
-    for ph in PHASES:
-        x = d.cross_seed(sc, e, ph, "pose")
-        if x is not None:
-            return x.mean, f"{ph}, {x.verdict}, {pct(x.frac_inside)} inside", False
-    v, ph = d.metric_value(sc.name, e, ("nees_pose_mean",), PHASES)
-    return v, ph + (", 1 run" if v is not None else ""), False
+def _anees_cell(d: RunData, sc: Scenario, e: str, ph: str) -> Cell:
+    x = d.cross_seed(sc, e, ph, "pose")
+    if x is None or not math.isfinite(x.mean):
+        return Cell(None)
+    return Cell(x.mean, f"{x.verdict}, {pct(x.frac_inside)} inside")
 
 
-def _time_col(d: RunData, sc: Scenario, e: str) -> Cell:
-    v, _ = d.metric_value(sc.name, e, ("time_per_step_median_s",), ("online",))
-    if v is not None:
-        return 1e3 * v, "median", False
-    T = [tr.run.step_time_s for (ee, _), tr in sorted(sc.trials.items()) if ee == e and tr.ok]
-    T = [t[np.isfinite(t)] for t in T if np.isfinite(t).any()]
-    if not T:
-        return None, "", False
-    return 1e3 * float(np.median(np.concatenate(T))), "median", False
+def _amortised_seeds(d: RunData, sc: Scenario, e: str, ph: str) -> dict[int, float]:
+    return {s: 1e3 * v for s, v in amortised(d, sc, e).items()}
 
 
+def _amortised_cell(d: RunData, sc: Scenario, e: str, ph: str) -> Cell:
+    v = [x for x in _amortised_seeds(d, sc, e, ph).values() if math.isfinite(x)]
+    return Cell(sum(v) / len(v) if v else None)
+
+
+_ate = _metric((ATE, "ate_se2_trans_rmse_m"))
+_rpe = _metric(("rpe_10steps_trans_rmse_m", "rpe_5m_trans_rmse_m"))
+_map = _metric(("map_rmse_m",))
+_drop = _metric(("loop_err_drop_ratio",))
+_step = _metric((STEP_TIME,), 1e3)
 HEADLINE: tuple[Column, ...] = (
-    Column("ate", "ATE", "m", _metric_col(("ate_trans_rmse_m", "ate_se2_trans_rmse_m")),
-           source="ate_trans_rmse_m (RMSE of the position error, no alignment)"),
-    Column("rpe", "RPE", "m", _metric_col(("rpe_10steps_trans_rmse_m", "rpe_5m_trans_rmse_m",
-                                           r"^rpe_.*_trans_rmse_m$")),
-           source="rpe_10steps_trans_rmse_m (RMSE of the relative position error over "
-                  "10 steps), else another RPE delta"),
-    Column("map", "map RMSE", "m", _metric_col(("map_rmse_m",)), source="map_rmse_m"),
-    Column("anees", "ANEES (pose)", "", _anees_col, better="dof",
-           note="best: closest to 3",
-           source="mean over steps of the Monte Carlo average pose NEES (3 dof; online when "
-                  "the estimator has an online estimate) and its verdict"),
-    Column("closure", "closure error drop", "", _metric_col(("loop_err_drop_ratio",),
-                                                            ("online",)),
-           better="higher", note="higher is better",
-           source="loop_err_drop_ratio: 1 - error after / error before a closure (median "
-                  "over closures)"),
-    Column("time", "time per step", "ms", _time_col,
-           source="time_per_step_median_s (median wall time of step())"),
+    Column("ate", "ATE", "m", (ONLINE, FINAL), *_ate, "lower",
+           "ate_trans_rmse_m: RMSE over steps of the position error, no alignment"),
+    Column("rpe", "RPE", "m", (ONLINE, FINAL), *_rpe, "lower",
+           "rpe_10steps_trans_rmse_m: RMSE of the relative position error over 10 steps "
+           "(else over 5 m)"),
+    Column("map", "map RMSE", "m", (ONLINE, FINAL), *_map, "lower",
+           "map_rmse_m: RMSE of the landmark position error"),
+    Column("anees", "ANEES (pose)", "", (ONLINE, FINAL), lambda *a: {}, _anees_cell, None,
+           "mean over steps of the Monte Carlo average pose NEES (3 dof, 3 expected) with "
+           "its verdict and the share of steps inside the chi-square band; not ranked"),
+    Column("closure", "closure error drop", "", (ONLINE,), *_drop, "higher",
+           "loop_err_drop_ratio: 1 - (mean online position error over the w steps c .. c+w-1 "
+           "from a closure at step c) / (mean over the w steps c-w .. c-1 before it), median "
+           "over closures; w is the suite's [metrics] closure_window (10 by default; the "
+           "loop-closure figure shows the windows); higher is better"),
+    Column("step", "step()", "ms", (ONLINE,), *_step, "lower",
+           "time_per_step_median_s: median wall time of one step() call; only estimators "
+           "with an online estimate (a batch smoother works in finish())"),
+    Column("total", "per step incl. finish()", "ms", (FINAL,), _amortised_seeds,
+           _amortised_cell, "lower",
+           "time_total_s / steps: every step() call plus finish(), amortised over the steps"),
 )
 
 
+def row_phases(data: RunData, sc: Scenario, e: str) -> list[str]:
+    """The rows of ``e``: BOTH when its online and final ATE (and ANEES) are the same per
+    seed, else one per phase it has."""
+    ph = data.phases_of(sc, e)
+    if ph == (ONLINE, FINAL):
+        same = all(data.seed_values(sc.name, e, ONLINE, m) == data.seed_values(sc.name, e,
+                                                                                 FINAL, m)
+                   for m in (ATE, "nees_pose_mean"))
+        x, y = data.cross_seed(sc, e, ONLINE, "pose"), data.cross_seed(sc, e, FINAL, "pose")
+        if same and (x is None) == (y is None) and (x is None or x.mean == y.mean):
+            return [BOTH]
+    return list(ph)
+
+
+def _in(row_phase: str, ph: str) -> bool:
+    return row_phase == ph or row_phase == BOTH
+
+
 def headline(data: RunData, scenarios: list[Scenario]) -> dict[str, Any]:
-    """{"columns": HEADLINE, "rows": [{"scenario", "anchor", "estimator", "oracle",
-    "cells": {key: Cell}}]} with the best cells marked (ties at the precision shown all)."""
-    rows = []
+    """{"columns": HEADLINE, "rows": [{"scenario", "anchor", "estimator", "phase", "ranked",
+    "cells": {key: Cell}}], "confidence": "95%" (1 - the suite's alpha)}."""
+    rows: list[dict[str, Any]] = []
     for sc in scenarios:
+        ranked, excluded = ranked_estimators(data, sc)
+        mine = []
         for e in sc.estimators:
-            row: dict[str, Any] = {"scenario": sc.name, "anchor": sc.anchor, "estimator": e,
-                                   "oracle": data.is_oracle(e), "cells": {}}
-            for c in HEADLINE:
-                row["cells"][c.key] = c.get(data, sc, e)
-            rows.append(row)
-    for sc in scenarios:
-        mine = [r for r in rows if r["scenario"] == sc.name and not r["oracle"]]
-        for c in HEADLINE:
-            if c.better is None:
+            for rp in row_phases(data, sc, e):
+                ph = ONLINE if rp == BOTH else rp
+                cells = {}
+                for c in HEADLINE:
+                    tries = [p for p in ((ONLINE, FINAL) if rp == BOTH else (ph,))
+                             if p in c.phases]
+                    cell = Cell(None)
+                    for p in tries:
+                        cell = c.cell(data, sc, e, p)
+                        if cell.value is not None:
+                            break
+                    cells[c.key] = cell
+                mine.append({"scenario": sc.name, "anchor": sc.anchor, "estimator": e,
+                             "phase": rp, "ranked": e in ranked,
+                             "excluded": excluded.get(e, ""), "cells": cells})
+        _mark(data, sc, mine)
+        rows += mine
+    return {"columns": HEADLINE, "rows": rows,
+            "confidence": percent(data.confidence), "all_seeds": ALL_SEEDS}
+
+
+def _mark(data: RunData, sc: Scenario, rows: list[dict[str, Any]]) -> None:
+    """Mark, per column and phase, the rows that lead beyond the seed spread."""
+    for c in HEADLINE:
+        if c.better is None:
+            continue
+        for ph in c.phases:
+            cand = {i: c.seeds(data, sc, r["estimator"], ph) for i, r in enumerate(rows)
+                    if r["ranked"] and _in(r["phase"], ph)}
+            cand = {i: v for i, v in cand.items() if v}
+            if len(cand) < 2:
                 continue
-            vals = [(c.score(r["cells"][c.key][0]), i) for i, r in enumerate(mine)
-                    if r["cells"][c.key][0] is not None
-                    and math.isfinite(r["cells"][c.key][0])]
-            if len(vals) >= 2:
-                b = min(vals)[1]
-                shown = fmt(mine[b]["cells"][c.key][0])
-                for _, i in vals:
-                    if fmt(mine[i]["cells"][c.key][0]) == shown:
-                        mine[i]["cells"][c.key] = (*mine[i]["cells"][c.key][:2], True)
-    return {"columns": HEADLINE, "rows": rows}
+            r = rank(cand, higher_is_better=c.better == "higher", confidence=data.confidence)
+            for i in r.marked:
+                old = rows[i]["cells"][c.key]
+                tag = ph if not old.best else f"{old.best} and {ph}"
+                rows[i]["cells"][c.key] = Cell(old.value, old.note, tag)
+
+
+__all__ = ["BOTH", "Cell", "Column", "HEADLINE", "headline", "row_phases"]

@@ -6,8 +6,10 @@ identical bytes: the only date on the page is the manifest's, every table and fi
 produced in sorted order, element ids are fixed, and PNGs carry no timestamps
 (:func:`slamcmp.reports.figures.save_png`).
 
-Sections, one module each: header (suite, date, versions, machine, root seed, git commit),
-headline table (:mod:`.headline`), thresholds and failed trials (:mod:`.failures`), one
+Sections, one module each: what the run found (verdicts generated from metrics.csv and a
+"which to use when" table, :mod:`.verdicts` with the seed-by-seed statistics of :mod:`.stats`),
+header (suite, date, versions, machine, root seed, git commit), headline table
+(:mod:`.headline`), thresholds and failed trials (:mod:`.failures`), one
 section per scenario (maps :mod:`.maps`, errors :mod:`.errors`, NEES and consistency summary
 :mod:`.nees`, loop closure :mod:`.closures`, cost :mod:`.timing`), the consistency study
 (>= 2 seeds with ground truth, :mod:`.consistency`), scaling (suites that sweep landmark
@@ -33,12 +35,15 @@ from slamcmp.reports.errors import error_figure
 from slamcmp.reports.failures import check_section, failed_trials
 from slamcmp.reports.headline import headline
 from slamcmp.reports.layout import FigureSink
+from slamcmp.reports.localization import localization_section
 from slamcmp.reports.maps import map_figure
 from slamcmp.reports.nees import nees_figure, summary_figure
 from slamcmp.reports.real import real_section
+from slamcmp.reports.robustness import stress_tables
 from slamcmp.reports.scaling import scaling
 from slamcmp.reports.text import DASH, fmt
 from slamcmp.reports.timing import timing_figure
+from slamcmp.reports.verdicts import verdicts
 
 _TEMPLATES = Path(__file__).parent / "templates"
 
@@ -71,7 +76,7 @@ def _scenario_section(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str
         drawn += [map_figure(data, sink, sc), error_figure(data, sink, sc),
                   nees_figure(data, sink, sc), summary_figure(data, sink, sc),
                   closure_figure(data, sink, sc)]
-    drawn.append(timing_figure(sink, sc))
+    drawn.append(timing_figure(data, sink, sc))
     consistency = consistency_study(data, sink, sc)
     real = real_section(data, sink, sc)
     return {"name": sc.name, "anchor": sc.anchor, "estimators": sc.estimators,
@@ -97,14 +102,18 @@ def build_report(run_dir: Path) -> Path:
     with matplotlib.rc_context(F.PAPER_RC):
         sections = [_scenario_section(data, sink, sc) for sc in scenarios]
         sweeps = scaling(data, sink)
+        localization = localization_section(data, sink, scenarios)
     ctx = {
         "title": f"slamcmp report: {data.manifest.get('suite', '?')}",
         "header": _header(data.manifest, run_dir),
         "headline": headline(data, scenarios),
+        "verdicts": verdicts(data, scenarios),
         "check": check_section(run_dir),
         "failures": failed_trials(run_dir, data.trials),
         "scenarios": sections,
         "scaling": sweeps,
+        "robustness": stress_tables(data.metrics),
+        "localization": localization,
         "figures": sink.figures,
         "has_metrics": (run_dir / "metrics.csv").exists(),
         "dash": DASH,

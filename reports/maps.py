@@ -12,6 +12,7 @@ from slamcmp import store
 from slamcmp.reports import figures as F
 from slamcmp.reports.data import Figure, RunData, Scenario
 from slamcmp.reports.layout import FigureSink
+from slamcmp.reports.text import fmt
 
 
 def _finished(sc: Scenario) -> list[str]:
@@ -19,7 +20,10 @@ def _finished(sc: Scenario) -> list[str]:
 
 
 def map_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | None:
-    """Final trajectory and landmarks of the chosen seed, a panel per estimator."""
+    """Final trajectory and landmarks of the chosen seed, a panel per estimator, the track
+    coloured by its position error on one colour scale shared by every panel (so the panels
+    show where the estimators differ, which they rarely do visibly at page size), and each
+    estimated landmark joined to its true position."""
     ests = _finished(sc)
     if not ests:
         return None
@@ -30,23 +34,35 @@ def map_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | None:
     lim = map_limits([tp, tl] + [_final_xy(sc.trials[(e, sc.seed)]) for e in ests],
                      truth=[tp, tl])
     aspect = (lim[1][1] - lim[1][0]) / (lim[0][1] - lim[0][0])
-    per_row = 3 if aspect < 1.5 else 4
+    per_row = 4 if aspect < 0.8 or aspect >= 1.5 else 3
     nrow = math.ceil(len(ests) / per_row)
     ncol = math.ceil(len(ests) / nrow)  # balanced rows: 4 -> 2 x 2, 5 -> 3 + 2
-    panel_w = 3.9
-    fig = F.new_figure(panel_w * ncol, nrow * ((panel_w - 0.3) * min(aspect, 2.0) + 1.2) + 0.5)
+    panel_w = 3.6
+    # the height the equal-aspect panels take, plus titles, tick labels, legend: no gap
+    fig = F.new_figure(panel_w * ncol + 0.9,
+                       nrow * ((panel_w - 0.8) * min(aspect, 2.0) + 0.55) + 1.0)
     axes = fig.subplots(nrow, ncol, squeeze=False, sharex=True, sharey=True)
     n_poses = len(tp) if tp is not None else 0
-    every = max(1, n_poses // 12)
-    for ax, e in zip(axes.ravel(), ests, strict=False):
+    errs = [_track_error(sc.trials[(e, sc.seed)].run.final.poses, tp) for e in ests]
+    top = max([float(np.nanpercentile(x, 99)) for x in errs if x.size and
+               np.isfinite(x).any()] or [1.0])
+    from matplotlib.colors import Normalize
+
+    norm = Normalize(0.0, top if top > 0 else 1.0)
+    mappable = None
+    for ax, e, err in zip(axes.ravel(), ests, errs, strict=False):
         f = sc.trials[(e, sc.seed)].run.final
         F.plot_truth_on_axes(ax, tp, tl)
-        F.plot_estimate_on_axes(ax, f.poses, f.landmarks, F.estimator_colour(e), e,
-                                pose_covs=f.pose_covs, landmark_covs=f.landmark_covs,
-                                pose_every=every)
+        colour = F.estimator_colour(e)
+        if f.poses is not None and tp is not None:
+            mappable = F.plot_error_track_on_axes(ax, f.poses, tp, norm)
+        F.plot_estimate_on_axes(ax, None, f.landmarks, colour, e,
+                                landmark_covs=f.landmark_covs)
+        _landmark_offsets(ax, sc.trials[(e, sc.seed)], tl, colour)
         F.plot_closure_points_on_axes(ax, closure_xy)
-        ax.set_title(e + (" (reference)" if data.is_oracle(e) else ""),
-                     color=F.estimator_colour(e))
+        tail = f", RMSE {fmt(float(np.sqrt(np.nanmean(err ** 2))))} m" if err.size else ""
+        ax.set_title(e + (" (reference)" if data.is_oracle(e) else "") + tail,
+                     color=colour)
         ax.set_aspect("equal", adjustable="box")
     for ax in axes.ravel()[len(ests):]:
         ax.set_visible(False)
@@ -58,14 +74,45 @@ def map_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | None:
         ax.set_ylabel("y [m]")
     axes[0, 0].set_xlim(*lim[0])
     axes[0, 0].set_ylim(*lim[1])
+    if mappable is not None:
+        fig.colorbar(mappable, ax=axes[:, -1].tolist(), shrink=0.85,
+                     label="final position error [m]", extend="max")
     _generic_map_legend(fig, tp is not None, tl is not None, len(closure_xy) > 0)
     return sink.save(
         fig, f"{sc.slug}_map.png", "Final trajectory and map",
-        f"Seed {sc.seed} ({sc.seed_reason}). Ground truth in black; each estimator's "
-        "final trajectory and landmarks with 95% covariance ellipses (every landmark "
-        f"and one pose in {every})"
+        f"Seed {sc.seed} ({sc.seed_reason}), {n_poses} poses. Ground truth in black; each "
+        "estimator's final trajectory coloured by its position error (one colour scale for "
+        "every panel, capped at the 99th percentile), its landmarks with 95% covariance "
+        "ellipses and a line to the true position"
         + ("; stars: loop-closure events." if len(closure_xy) else
            "; no loop closure in this seed."))
+
+
+def _track_error(poses: np.ndarray | None, truth: np.ndarray | None) -> np.ndarray:
+    if poses is None or truth is None:
+        return np.zeros(0)
+    n = min(len(poses), len(truth))
+    return np.hypot(poses[:n, 0] - truth[:n, 0], poses[:n, 1] - truth[:n, 1])
+
+
+def _landmark_offsets(ax: Any, tr: store.TrialRecord, truth: np.ndarray | None,
+                      colour: str) -> None:
+    """A thin line from each estimated landmark to its true position (matched by id)."""
+    if truth is None:
+        return
+    f = tr.run.final
+    ids = getattr(f, "landmark_ids", None)
+    true_ids = tr.truth.landmark_ids
+    if ids is None or true_ids is None or not len(f.landmarks):
+        return
+    where = {int(i): j for j, i in enumerate(np.asarray(true_ids).ravel())}
+    seg = [(f.landmarks[k], truth[where[int(i)]]) for k, i in enumerate(np.asarray(ids))
+           if int(i) in where and np.isfinite(f.landmarks[k]).all()]
+    if seg:
+        from matplotlib.collections import LineCollection
+
+        ax.add_collection(LineCollection(np.array(seg), colors=colour, linewidths=0.9,
+                                         zorder=4))
 
 
 def overlay_figure(sink: FigureSink, sc: Scenario) -> Figure | None:
@@ -131,7 +178,8 @@ def _generic_map_legend(fig: Any, truth: bool, landmarks: bool, closures: bool) 
     if landmarks:
         h.append(Line2D([], [], color=F.TRUTH_COLOUR, marker="x", ls="none",
                         label="true landmarks"))
-    h.append(Line2D([], [], color="#555555", lw=1.2, label="estimated trajectory"))
+    h.append(Line2D([], [], color="#555555", lw=1.2,
+                    label="estimated trajectory (colour: error)"))
     h.append(Line2D([], [], color="#555555", marker="o", ms=4, ls="none",
                     label="estimated landmarks"))
     h.append(Line2D([], [], color="#555555", marker="o", ms=10, mfc="none", ls="none",

@@ -8,7 +8,8 @@ import numpy as np
 
 from slamcmp.metrics.consistency import chi2_interval
 from slamcmp.reports import figures as F
-from slamcmp.reports.data import PHASES, Figure, RunData, Scenario, col
+from slamcmp.reports.data import Figure, RunData, Scenario, col
+from slamcmp.reports.headline import BOTH, row_phases
 from slamcmp.reports.layout import FigureSink, figure_legend, row_log
 from slamcmp.reports.text import coverage
 
@@ -38,7 +39,8 @@ def nees_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | None:
         for e, df in series[ph]:
             v = col(df, f"{ph}_nees_pose")
             steps = df["step"].to_numpy()
-            F.plot_series_on_axes(ax, steps, v, F.estimator_colour(e), e, lw=0.9)
+            F.plot_series_on_axes(ax, steps, v, F.estimator_colour(e), e,
+                                  **{**F.line_style(e), "lw": 0.9})
         if steps is not None:
             F.plot_band_on_axes(ax, steps, lo1, hi1, label=f"{cov} band, one run (chi2, 3 dof)",
                                 hatch="////")
@@ -51,7 +53,8 @@ def nees_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | None:
                 r = data.anees_curve(sc, e, ph, "pose")
                 if r is None:
                     continue
-                F.plot_series_on_axes(ax, r.steps, r.anees, F.estimator_colour(e), e)
+                F.plot_series_on_axes(ax, r.steps, r.anees, F.estimator_colour(e), e,
+                                      **F.line_style(e))
                 if band is None or r.n_runs > band.n_runs:
                     band = r
             if band is not None:
@@ -75,14 +78,15 @@ def nees_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | None:
 
 def summary_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | None:
     """Mean pose ANEES per estimator and phase against its bounds, coloured by verdict: the
-    cross-seed numbers of metrics.csv."""
+    cross-seed numbers of metrics.csv; one row for a filter whose online and final estimates
+    are the same (the headline's rows)."""
     rows = []
     for e in sc.estimators:
-        for ph in PHASES:
-            r = data.cross_seed(sc, e, ph, "pose")
+        for rp in row_phases(data, sc, e):
+            r = data.cross_seed(sc, e, "online" if rp == BOTH else rp, "pose")
             if r is None or not np.isfinite(r.lower) or not np.isfinite(r.mean):
                 continue  # no covariance (e.g. compute_covariance = false): no NEES
-            rows.append((f"{e} ({ph})" + (" *" if data.is_oracle(e) else ""), r.mean,
+            rows.append((f"{e} ({rp})" + (" *" if data.is_oracle(e) else ""), r.mean,
                          r.lower, r.upper, r.verdict))
     if not rows:
         return None

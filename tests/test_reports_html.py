@@ -32,6 +32,7 @@ from slamcmp.runner import finalize, run_suite
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "test-artifacts"
 EVIL = "<script>alert('x')&\""
+LOOP_STEPS = 80  # the fixture's loop scenario
 VERDICTS = {-1: "pessimistic", 0: "consistent", 1: "optimistic"}
 
 SUITE = """
@@ -42,7 +43,16 @@ seeds = 2
 [[scenario]]
 name = "loop"
 source = "loop"
-overrides = { steps = 60, speed = 2.0, "landmarks.count" = 20 }
+
+[scenario.overrides]  # a 12 x 8 m loop: the start's landmarks are seen again at step ~53
+steps = 80
+speed = 2.0
+"landmarks.count" = 20
+"trajectory.width" = 12.0
+"trajectory.height" = 8.0
+"trajectory.corner_radius" = 1.5
+"closure.min_gap_steps" = 40
+"closure.min_gap_path_m" = 15.0
 
 [[scenario]]
 name = "circle"
@@ -154,33 +164,50 @@ def test_header(soup, run_dir: Path):
     assert f"gtsam {manifest['versions']['gtsam']}" in info
 
 
+def _col(head: list[str], label: str) -> int:
+    return next(i for i, h in enumerate(head) if h.split(" [")[0].rsplit(" ", 1)[0] == label
+                or h.startswith(label + " ["))
+
+
 def test_headline_cells_are_the_metrics_csv_values(soup, metrics: pd.DataFrame):
-    """Each cell shows the representative value of metrics.csv, formatted as the page does;
-    the ANEES cell is the cross-seed row with its verdict and fraction inside."""
+    """One row per estimator and phase that differs (the filters' online and final are one
+    row); each cell the representative value of metrics.csv for the row's phase; ANEES with
+    its verdict and fraction inside; cost per step including finish() = time_total_s / steps."""
     head, rows = _table(soup.find(id="headline-table"))
-    assert head[:3] == ["scenario", "estimator", "ATE [m]"]
-    assert len(rows) == 6  # 2 scenarios x 3 estimators
-    cols = {"ATE [m]": ("ate_trans_rmse_m", "final", 1.0), "map RMSE [m]": ("map_rmse_m",
-            "final", 1.0), "RPE [m]": ("rpe_10steps_trans_rmse_m", "final", 1.0),
-            "time per step [ms]": ("time_per_step_median_s", "online", 1e3)}
-    checked = 0
+    assert head[:3] == ["scenario", "estimator", "phase"]
+    assert [(r[0], r[1], r[2]) for r in rows] == [
+        (sc, e, ph) for sc in ("circle", "loop") for e, ph in (
+            ("ekf", "online = final"), ("ekf-ideal (oracle reference)", "online = final"),
+            ("batch", "final"))]
+    cols = {"ATE": "ate_trans_rmse_m", "map RMSE": "map_rmse_m",
+            "RPE": "rpe_10steps_trans_rmse_m"}
     for r in rows:
-        scenario, e = r[0], r[1].replace(" (reference)", "")
-        for label, (metric, phase, scale) in cols.items():
-            if e == "batch" and phase == "online":
-                continue
-            v = representative_value(select(metrics, scenario=scenario, estimator=e,
-                                            metric=metric, phase=phase), skip_nan=True)
-            assert v is not None
-            assert r[head.index(label)].split()[0] == fmt(v * scale), (scenario, e, label)
-            checked += 1
+        scenario, e = r[0], r[1].replace(" (oracle reference)", "")
         ph = "final" if e == "batch" else "online"
-        cell = r[head.index("ANEES (pose) best: closest to 3")]
+        for label, metric in cols.items():
+            v = representative_value(select(metrics, scenario=scenario, estimator=e,
+                                            metric=metric, phase=ph), skip_nan=True)
+            if v is None:  # map RMSE is a final-phase metric
+                v = representative_value(select(metrics, scenario=scenario, estimator=e,
+                                                metric=metric, phase="final"), skip_nan=True)
+            assert r[_col(head, label)].split()[0] == fmt(v), (scenario, e, label)
+        step = r[_col(head, "step()")].split()[0]
+        if e == "batch":  # no online estimate: its step() time is not ranked nor shown
+            assert step == "\u2014"
+        else:
+            v = representative_value(select(metrics, scenario=scenario, estimator=e,
+                                            metric="time_per_step_median_s", phase="online"))
+            assert step == fmt(1e3 * v)
+        tot = select(metrics, scenario=scenario, estimator=e, metric="time_total_s",
+                     phase="final")
+        tot = tot[tot["seed"].astype(str) != "all"]["value"].astype(float)
+        n = {"loop": 60, "circle": 50}[scenario]
+        assert r[_col(head, "per step incl. finish()")].split()[0] == fmt(1e3 * tot.mean() / n)
+        cell = r[_col(head, "ANEES (pose)")]
         mean = _cross(metrics, scenario, e, ph, "anees_pose_mean")
         verdict = VERDICTS[int(_cross(metrics, scenario, e, ph, "anees_pose_verdict_code"))]
         inside = pct(_cross(metrics, scenario, e, ph, "anees_pose_frac_inside"))
-        assert cell == f"{fmt(mean)} ({ph}, {verdict}, {inside} inside)"
-    assert checked == 2 * (3 * 4 - 1)
+        assert cell == f"{fmt(mean)} ({verdict}, {inside} inside)"
     assert "nan" not in soup.find(id="headline-table").get_text().lower()
 
 
@@ -189,24 +216,16 @@ def test_oracle_rows_marked_and_never_ranked(soup):
     trs = table.find("tbody").find_all("tr")
     oracle = [tr for tr in trs if "oracle" in (tr.get("class") or [])]
     assert [tr.find_all("td")[1].get_text(strip=True) for tr in oracle] == [
-        "ekf-ideal (reference)"] * 2
+        "ekf-ideal (oracle reference)"] * 2
     assert not any(tr.find_all("td", class_="best") for tr in oracle)
 
 
-def test_best_value_marked_is_the_minimum(soup):
-    head, _ = _table(soup.find(id="headline-table"))
-    i = head.index("ATE [m]")
-    for scenario in ("loop", "circle"):
-        vals = {}
-        for r in soup.find(id="headline-table").find("tbody").find_all("tr"):
-            tds = r.find_all("td")
-            if tds[0].get_text(strip=True) != scenario or "oracle" in (r.get("class") or []):
-                continue
-            vals[tds[1].get_text(strip=True)] = (float(tds[i].get_text(" ").split()[0]),
-                                                 "best" in tds[i]["class"])
-        low = min(v for v, _ in vals.values())
-        assert sorted(k for k, (_, b) in vals.items() if b) == sorted(
-            k for k, (v, _) in vals.items() if v == low)
+def test_headline_definitions_in_tooltips_and_footnotes(soup):
+    ths = soup.find(id="headline-table").find("thead").find_all("th")[3:]
+    notes = soup.find("ol", class_="footnotes").find_all("li")
+    assert len(ths) == len(notes) == 7
+    for th, li in zip(ths, notes, strict=True):
+        assert th["title"] and th["title"] in li.get_text(" ", strip=True)
 
 
 def test_threshold_section(soup):
@@ -421,8 +440,11 @@ def test_alpha_sets_every_bound_printed_and_label(alpha_run):
     assert rows[0][:2] == ["ekf", "online"]
     assert rows[0][3] == f"{fmt(lo, 4)} to {fmt(hi, 4)}"
     text = soup.get_text(" ", strip=True)
+    # the only 95% left: the covariance ellipses; the seed comparisons follow alpha too
     assert "95%" not in text.replace("95% covariance ellipses", "")
     assert "70% chi-square bounds" in text
+    assert "by a 70% confidence interval of the paired per-seed difference" in " ".join(
+        text.split())
 
 
 # ------------------------------------------------------------------ recorded data, scaling
@@ -554,3 +576,141 @@ def test_scaling_exponents_are_fitted_to_the_stored_times(tmp_path: Path):
                     for r in (runs[f"loop-lm-{n}"] for n in (10, 20, 40))])
     want = f"ekf {fmt(scaling_exponent(xs, med))}, {fmt(scaling_exponent(xs, tot))}."
     assert cap.endswith(f"Fitted exponents (online, amortised): {want}")
+
+
+# -- verdicts, honest headline, closure figure = metric (issue 18) ---------------------------
+
+def _edit_metrics(src: Path, dst: Path, values: dict[tuple[str, str, str, str, int], float]
+                  ) -> Path:
+    """A copy of run directory ``src`` whose metrics.csv has the given per-seed values
+    ((scenario, estimator, phase, metric, seed) -> value) and no cross-seed row of them."""
+    shutil.copytree(src, dst)
+    m = pd.read_csv(dst / "metrics.csv", dtype={"seed": str}, keep_default_na=False)
+    for (sc, e, ph, metric, seed), v in values.items():
+        at = ((m["scenario"] == sc) & (m["estimator"] == e) & (m["phase"] == ph)
+              & (m["metric"] == metric))
+        m = m[~(at & (m["seed"] == "all"))]
+        at = at & (m["seed"] == str(seed))
+        assert at.sum() == 1, (sc, e, ph, metric, seed)
+        m.loc[at, "value"] = repr(float(v))
+    m.to_csv(dst / "metrics.csv", index=False)
+    return dst
+
+
+def _verdicts(run: Path):
+    from slamcmp.reports.data import RunData
+    from slamcmp.reports.verdicts import verdicts
+
+    data = RunData(run)
+    return {v.scenario: v for v in verdicts(data, data.scenarios())["scenarios"]}
+
+
+def test_first_screen_states_the_findings(soup, metrics: pd.DataFrame):
+    """The verdict paragraph comes before everything else and names the most accurate
+    estimator, the consistency and the cost, with metrics.csv's numbers."""
+    first = soup.find("h1").find_next_sibling()
+    assert first.get("id") == "verdicts"
+    text = first.find(id="scenario-2-verdict").get_text(" ", strip=True)  # loop
+    ate = {e: select(metrics, scenario="loop", estimator=e, metric="ate_trans_rmse_m",
+                     phase="final") for e in ("ekf", "batch")}
+    mean = {e: d[d["seed"] != "all"]["value"].astype(float).mean() for e, d in ate.items()}
+    best = min(mean, key=mean.get)
+    assert f"Final (after finish()): {best} has the lowest mean ATE, {fmt(mean[best])} m " \
+           "over 2 seeds" in text
+    assert "pose ANEES test over 2 runs" in text
+    assert "Cost per step: median step() time" in text
+    assert "Every trial finished (2 seed(s) per estimator)." in text
+    assert "Not ranked: ekf-ideal (oracle reference)." in text
+    _, rows = _table(soup.find(id="which-to-use"))
+    assert [r[0] for r in rows] == ["circle", "loop"]
+
+
+def test_verdict_sentences_follow_the_numbers(run_dir: Path, tmp_path: Path):
+    """Change the per-seed ATE in metrics.csv: the sentence follows, and "beyond the seed
+    spread" appears only when the paired interval excludes 0."""
+    far = _edit_metrics(run_dir, tmp_path / "far", {
+        ("loop", "ekf", ph, "ate_trans_rmse_m", s): v for ph in ("online", "final")
+        for s, v in ((0, 0.90), (1, 0.91))} | {
+        ("loop", "batch", "final", "ate_trans_rmse_m", s): v for s, v in ((0, 0.30), (1, 0.32))})
+    s = " ".join(_verdicts(far)["loop"].sentences)
+    assert ("Final (after finish()): batch has the lowest mean ATE, 0.31 m over 2 seeds "
+            "(ekf: 0.905 m). It is lower than ekf beyond the seed spread (2.9x for ekf).") in s
+    assert "Online (pose k from data up to k): ekf has the lowest mean ATE, 0.905 m" in s
+    near = _edit_metrics(run_dir, tmp_path / "near", {
+        ("loop", "ekf", ph, "ate_trans_rmse_m", s): v for ph in ("online", "final")
+        for s, v in ((0, 0.30), (1, 0.50))} | {
+        ("loop", "batch", "final", "ate_trans_rmse_m", s): v for s, v in ((0, 0.29), (1, 0.33))})
+    v = _verdicts(near)["loop"]
+    s = " ".join(v.sentences)
+    assert ("Final (after finish()): batch has the lowest mean ATE, 0.31 m over 2 seeds "
+            "(ekf: 0.4 m); no difference is larger than the seed-to-seed spread (95% "
+            "interval of the paired per-seed difference), though batch is lower than ekf in "
+            "every seed.") in s
+    assert v.when["final"] == "no difference beyond the seed spread (lowest mean: batch)"
+    assert _verdicts(far)["loop"].when["final"] == "batch"
+
+
+def test_headline_ranks_cost_including_finish(run_dir: Path, tmp_path: Path):
+    """batch: fast step() calls, a slow finish(). It is not ranked on step() (no online
+    estimate) and loses on the cost including finish(); ekf is marked there, and nowhere
+    does a final row get ranked against an online one."""
+    vals = {}
+    for s, (ekf, batch) in enumerate(((0.60, 6.0), (0.61, 6.1))):
+        vals[("loop", "ekf", "final", "time_total_s", s)] = ekf
+        vals[("loop", "batch", "final", "time_total_s", s)] = batch
+        vals[("loop", "batch", "online", "time_per_step_median_s", s)] = 1e-6
+        vals[("loop", "batch", "final", "time_finish_s", s)] = batch - 0.01
+    d = _edit_metrics(run_dir, tmp_path / "cost", vals)
+    from slamcmp.reports.data import RunData
+    from slamcmp.reports.headline import headline
+
+    data = RunData(d)
+    h = headline(data, data.scenarios())
+    rows = {(r["scenario"], r["estimator"], r["phase"]): r["cells"] for r in h["rows"]}
+    batch, ekf = rows[("loop", "batch", "final")], rows[("loop", "ekf", "online = final")]
+    assert batch["step"].value is None and not batch["step"].best
+    assert batch["total"].value == pytest.approx(1e3 * 6.05 / LOOP_STEPS)
+    assert ekf["total"].best == "final" and not batch["total"].best
+    assert not any(c.best for r in h["rows"] if r["phase"] == "final"
+                   for k, c in r["cells"].items() if k in ("step", "closure"))
+    v = _verdicts(d)["loop"]
+    assert v.total_cost.marked == ("ekf",)
+    assert "ekf is the cheapest including finish() beyond the seed spread" in " ".join(
+        v.sentences)
+
+
+def test_closure_figure_windows_are_the_metric(run_dir: Path, metrics: pd.DataFrame):
+    """The window means the closure figure draws give metrics.csv's loop_err_drop_ratio for
+    every seed and estimator with an online estimate."""
+    from slamcmp.reports.closures import closure_window, seed_windows
+    from slamcmp.reports.data import RunData
+
+    data = RunData(run_dir)
+    w = closure_window(data)
+    assert w == 10
+    checked = 0
+    for sc in data.scenarios():
+        for seed in sc.seeds:
+            one = dataclasses.replace(sc, seed=seed)
+            if not len(data.closures(one)):
+                continue
+            for e in ("ekf", "ekf-ideal"):
+                win = seed_windows(data, one, e, w)
+                want = select(metrics, scenario=sc.name, estimator=e, phase="online",
+                              metric="loop_err_drop_ratio")
+                want = float(want[want["seed"] == str(seed)]["value"].iloc[0])
+                assert win.median_drop() == pytest.approx(want, rel=1e-12, abs=1e-15)
+                checked += 1
+    assert checked >= 2
+
+
+def test_closure_caption_states_the_window_and_the_drop(soup, metrics: pd.DataFrame):
+    cap = next(f for f in soup.find_all("figcaption") if "Loop closure" in f.get_text())
+    text = cap.get_text(" ", strip=True)
+    assert "10 steps before vs 10 steps after" in text
+    assert "Before = mean over steps c-10 .. c-1, after = mean over steps c .. c+9" in text
+    sid = cap.find_parent("figure").find_previous("h2").get_text().removeprefix("Scenario ")
+    seed = int(text.split("Seed ")[1].split(",")[0])
+    want = select(metrics, scenario=sid, estimator="ekf", phase="online",
+                  metric="loop_err_drop_ratio")
+    assert f"ekf {fmt(float(want[want['seed'] == str(seed)]['value'].iloc[0]))}" in text

@@ -1,0 +1,272 @@
+"""Report section: localization with the map given (scenarios whose trials have ``loc_*``
+metric rows; :mod:`slamcmp.metrics.localization`).
+
+* Error against time: per scenario, the median over seeds of each estimator's online position
+  and heading error against step, with the band between the 25th and 75th percentiles.
+* Convergence and recovery: per scenario and estimator the share of seeds that converged
+  within ``converge_within_steps`` (and, after a kidnapping, that recovered), with the median
+  steps it took.
+* Snapshots: the particle cloud of ``mcl`` and the belief of ``grid-loc`` (summed over heading)
+  at a few steps of the chosen seed. The run directory holds no particle clouds or beliefs, so
+  these two estimators are run again here, up to the last snapshot step, from what the trial
+  files record (scenario source and overrides, root seed, seed, the resolved options, the
+  estimator's own generator): deterministic, the same numbers as the stored trial. This is the
+  one place the report runs an estimator.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from slamcmp.reports import figures as F
+from slamcmp.reports.data import Figure, RunData, Scenario
+from slamcmp.reports.layout import FigureSink, figure_legend
+
+SNAPSHOT_STEPS = {"global": (1, 5, 20, 50), "kidnap": (99, 101, 110, 140)}
+DEFAULT_SNAPSHOTS = (1, 10, 50)
+
+
+def localization_scenarios(data: RunData, scenarios: list[Scenario]) -> list[Scenario]:
+    """The scenarios whose trials report localization metrics."""
+    m = data.metrics
+    if m.empty or "metric" not in m:
+        return []
+    names = set(m.loc[m["metric"] == "loc_converged", "scenario"].astype(str))
+    return [sc for sc in scenarios if sc.name in names]
+
+
+def localization_section(data: RunData, sink: FigureSink,
+                         scenarios: list[Scenario]) -> dict[str, Any] | None:
+    """The section's figures and its table (None when no scenario is a localization one)."""
+    locs = localization_scenarios(data, scenarios)
+    if not locs:
+        return None
+    figs = [error_time_figure(data, sink, locs), convergence_figure(data, sink, locs)]
+    for sc in locs:
+        figs.append(snapshot_figure(data, sink, sc))
+    return {"figures": [f for f in figs if f is not None], "table": _table(data, locs)}
+
+
+# ------------------------------------------------------------------------------ figures
+
+
+def error_time_figure(data: RunData, sink: FigureSink, locs: list[Scenario]) -> Figure | None:
+    fig = F.new_figure(4.2 * len(locs), 5.6)
+    axes = fig.subplots(2, len(locs), squeeze=False, sharex="col")
+    drawn = False
+    for j, sc in enumerate(locs):
+        for e in sc.estimators:
+            for i, (column, scale) in enumerate((("online_pos_err_m", 1.0),
+                                                 ("online_head_err_rad", 180.0 / math.pi))):
+                st = data.stack(sc, e, column)
+                if st is None:
+                    continue
+                steps, v = st
+                v = np.abs(v) * scale
+                q = np.nanpercentile(v, [25, 50, 75], axis=0)
+                c = F.estimator_colour(e)
+                axes[i, j].plot(steps, q[1], color=c, label=e, lw=1.2, **_dash(e))
+                axes[i, j].fill_between(steps, q[0], q[2], color=c, alpha=0.15, lw=0)
+                drawn = True
+        axes[0, j].set_title(f"{sc.name} ({len(sc.seeds)} seeds)")
+        axes[0, j].set_yscale("log")
+        axes[1, j].set_yscale("log")
+        axes[0, j].axhline(data_option(data, "converge_pos_m", 0.5), color="0.4", lw=0.7,
+                           ls=":")
+        axes[1, j].axhline(data_option(data, "converge_head_deg", 10.0), color="0.4", lw=0.7,
+                           ls=":")
+        axes[1, j].set_xlabel("step")
+    axes[0, 0].set_ylabel("position error [m]")
+    axes[1, 0].set_ylabel("|heading error| [deg]")
+    if not drawn:
+        return None
+    figure_legend(fig, axes, locs[0].estimators)
+    return sink.save(fig, "localization_error_time.png", "Localization error against time",
+                     "Median over seeds of the online position error (top) and heading error "
+                     "(bottom) against step; shaded: 25th to 75th percentile; dotted: the "
+                     "convergence thresholds. Log scales.")
+
+
+def _dash(e: str) -> dict[str, Any]:
+    st = F.line_style(e)
+    return {k: v for k, v in st.items() if k in ("ls", "linestyle")}
+
+
+def data_option(data: RunData, name: str, default: float) -> float:
+    """A metric option of the suite as recorded in the manifest (``default`` if absent)."""
+    m = data.manifest.get("metrics") or data.manifest.get("metric_options") or {}
+    try:
+        return float(m.get(name, default))
+    except (TypeError, ValueError):
+        return default
+
+
+def _rate(data: RunData, sc: Scenario, e: str, metric: str) -> tuple[float, float]:
+    """(share of seeds with ``metric`` == 1 (failed trials count as 0), n seeds)."""
+    vals = data.seed_values(sc.name, e, "online", metric)
+    n = len(sc.seeds)
+    if n == 0:
+        return math.nan, 0
+    return sum(1.0 for v in vals.values() if v == 1.0) / n, n
+
+
+def _median(data: RunData, sc: Scenario, e: str, metric: str) -> float:
+    v = np.array([x for x in data.seed_values(sc.name, e, "online", metric).values()
+                  if np.isfinite(x)])
+    return float(np.median(v)) if v.size else math.nan
+
+
+def convergence_figure(data: RunData, sink: FigureSink, locs: list[Scenario]) -> Figure | None:
+    bars = []  # (scenario label, metric, steps metric)
+    for sc in locs:
+        bars.append((f"{sc.name}: converged", sc, "loc_converged_within", "loc_converge_step"))
+        if data.seed_values(sc.name, sc.estimators[0], "online", "loc_recovered") or any(
+                data.seed_values(sc.name, e, "online", "loc_recovered") for e in sc.estimators):
+            bars.append((f"{sc.name}: recovered", sc, "loc_recovered", "loc_recovery_steps"))
+    ests = list(dict.fromkeys(e for sc in locs for e in sc.estimators))
+    fig = F.new_figure(max(6.4, 1.6 * len(bars) + 2), 5.4)
+    ax_r, ax_s = fig.subplots(2, 1, sharex=True)
+    w = 0.8 / max(1, len(ests))
+    x = np.arange(len(bars))
+    for i, e in enumerate(ests):
+        rate = [_rate(data, sc, e, m)[0] if e in sc.estimators else math.nan
+                for _, sc, m, _ in bars]
+        med = [_median(data, sc, e, s) if e in sc.estimators else math.nan
+               for _, sc, _, s in bars]
+        c = F.estimator_colour(e)
+        ax_r.bar(x + (i - (len(ests) - 1) / 2) * w, np.nan_to_num(rate), w, color=c, label=e)
+        ax_s.bar(x + (i - (len(ests) - 1) / 2) * w, np.nan_to_num(med), w, color=c, label=e)
+    ax_r.set_ylim(0, 1.05)
+    ax_r.set_ylabel("share of seeds")
+    ax_r.axhline(0.95, color="0.4", lw=0.7, ls=":")
+    ax_s.set_ylabel("median steps\n(to converge / to recover)")
+    ax_s.set_xticks(x, [b[0] for b in bars], rotation=15, ha="right")
+    figure_legend(fig, np.array([ax_r, ax_s]), ests)
+    within = int(data_option(data, "converge_within_steps", 50))
+    return sink.save(fig, "localization_convergence.png", "Convergence and recovery",
+                     f"Top: share of seeds that converged within {within} steps (position "
+                     "and heading inside the thresholds for the hold window), and after the "
+                     "kidnapping that recovered; a failed trial counts as not converged; "
+                     "dotted: 95 %. Bottom: median steps to converge / from the kidnapping "
+                     "to the recovery over the seeds that did (0 bar: none did).")
+
+
+# ------------------------------------------------------------------------------ snapshots
+
+
+def _replay(tr: Any, until: int, steps: tuple[int, ...]) -> tuple[Any, dict[int, Any]]:
+    """Run the trial's estimator again up to step ``until``; the state at ``steps``."""
+    from slamcmp.datasets import catalogue
+    from slamcmp.estimators import registry
+    from slamcmp.estimators.base import estimator_rng
+
+    m = tr.meta
+    scenario = catalogue.load_source(m["scenario_source"], m["root_seed"], m["seed"],
+                                     m.get("scenario_overrides") or None)
+    est = registry.make(m["estimator_kind"], dict(tr.run.options or {}),
+                        module=m.get("estimator_module"))
+    est.reset(scenario.info(), estimator_rng(m["root_seed"], m["seed"], m["estimator"]))
+    snaps: dict[int, Any] = {}
+    for st in scenario.steps():
+        if st.k > until:
+            break
+        est.step(st)
+        if st.k in steps:
+            snaps[st.k] = _state(est)
+    return scenario, snaps
+
+
+def _state(est: Any) -> Any:
+    if hasattr(est, "heading_marginal"):
+        return ("grid", est.heading_marginal().copy(), (est.xs, est.ys))
+    return ("particles", est.x.copy(), np.exp(est.logw))
+
+
+def snapshot_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | None:
+    kinds = {e: data.kinds.get(e) for e in sc.estimators}
+    rows = [e for e in sc.estimators if kinds[e] == "grid-loc"][:1] + \
+        [e for e in sc.estimators if kinds[e] == "mcl"][:1]
+    rows = [e for e in rows if (e, sc.seed) in sc.trials and sc.trials[(e, sc.seed)].ok]
+    if not rows or sc.seed is None:
+        return None
+    steps = SNAPSHOT_STEPS.get(sc.name, DEFAULT_SNAPSHOTS)
+    fig = F.new_figure(3.2 * len(steps), 3.3 * len(rows))
+    axes = fig.subplots(len(rows), len(steps), squeeze=False)
+    for i, e in enumerate(rows):
+        tr = sc.trials[(e, sc.seed)]
+        steps = tuple(k for k in steps if k <= int(tr.meta["n_steps"]))
+        scenario, snaps = _replay(tr, max(steps), steps)
+        lm = scenario.known_map.positions
+        for j, k in enumerate(steps):
+            ax = axes[i, j]
+            kind, a, b = snaps[k]
+            if kind == "grid":
+                xs, ys = b
+                d = (xs[1] - xs[0]) / 2
+                ax.imshow(a.T, origin="lower", cmap="viridis", interpolation="nearest",
+                          extent=(xs[0] - d, xs[-1] + d, ys[0] - d, ys[-1] + d),
+                          vmin=0, vmax=max(float(a.max()), 1e-12))
+            else:
+                order = np.argsort(b)
+                ax.scatter(a[order, 0], a[order, 1], s=2, c=b[order], cmap="viridis", lw=0)
+                ax.set_facecolor("#f4f4f4")
+            ax.plot(lm[:, 0], lm[:, 1], "s", ms=3, mfc="none", mec="tab:red", mew=0.8)
+            t = scenario.poses_true[k]
+            ax.plot(t[0], t[1], "o", ms=7, mfc="none", mec="magenta", mew=1.4)
+            ax.plot([t[0], t[0] + 1.5 * math.cos(t[2])], [t[1], t[1] + 1.5 * math.sin(t[2])],
+                    color="magenta", lw=1.4)
+            box = (lm[:, 0].min() - 2, lm[:, 0].max() + 2, lm[:, 1].min() - 2, lm[:, 1].max() + 2)
+            ax.set_xlim(box[0], box[1])
+            ax.set_ylim(box[2], box[3])
+            ax.set_aspect("equal")
+            ax.set_title(f"{e}, step {k}" + (f" ({a.shape[0]} particles)"
+                                             if kind == "particles" else ""), fontsize=9)
+            ax.tick_params(labelsize=7)
+    return sink.save(fig, f"{sc.slug}_localization_snapshots.png",
+                     f"{sc.name}: belief snapshots",
+                     f"Seed {sc.seed}. Top to bottom: the grid filter's belief summed over "
+                     "heading (brighter = more probable; the colour scale of each panel runs "
+                     "from 0 to its own maximum) and the particle cloud (colour: weight), at "
+                     f"steps {', '.join(map(str, steps))}. Red squares: the map's landmarks; "
+                     "magenta: the true pose and heading. Recomputed from the trial's "
+                     "scenario, seed and options (the run directory keeps no beliefs).")
+
+
+# ------------------------------------------------------------------------------ table
+
+
+def _table(data: RunData, locs: list[Scenario]) -> dict[str, Any]:
+    cols = ["scenario", "estimator", "converged within", "median steps", "recovered",
+            "median recovery", "ATE [m]", "ANEES pose", "ms / update"]
+    rows = []
+    for sc in locs:
+        for e in sc.estimators:
+            conv, _ = _rate(data, sc, e, "loc_converged_within")
+            rec = _rate(data, sc, e, "loc_recovered")[0] if any(
+                data.seed_values(sc.name, e, "online", "loc_recovered")) else math.nan
+            rows.append([sc.name, e, _pct(conv), _num(_median(data, sc, e, "loc_converge_step")),
+                         _pct(rec), _num(_median(data, sc, e, "loc_recovery_steps")),
+                         _num(_mean(data, sc, e, "loc_ate_trans_rmse_m"), 3),
+                         _num(_mean(data, sc, e, "loc_nees_pose_mean"), 2),
+                         _num(_median(data, sc, e, "loc_time_per_update_ms"), 2)])
+    return {"columns": cols, "rows": rows}
+
+
+def _mean(data: RunData, sc: Scenario, e: str, metric: str) -> float:
+    v = np.array([x for x in data.seed_values(sc.name, e, "online", metric).values()
+                  if np.isfinite(x)])
+    return float(v.mean()) if v.size else math.nan
+
+
+def _pct(v: float) -> str:
+    return "-" if not np.isfinite(v) else f"{100 * v:.0f} %"
+
+
+def _num(v: float, digits: int = 0) -> str:
+    return "-" if not np.isfinite(v) else f"{v:.{digits}f}"
+
+
+__all__ = ["localization_scenarios", "localization_section"]
