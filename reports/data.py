@@ -351,3 +351,34 @@ class RunData:
                 if v is not None:
                     return v, ph
         return None, ""
+
+
+#: Stress parameters of a recipe (dotted keys) -> what the report calls them; a sweep of
+#: one is shown by the robustness section, a sweep of anything else by the scaling section.
+STRESS_PARAMS = {
+    "sensor.spurious_rate": "clutter",
+    "sensor.outlier_gross_rate": "gross outliers",
+    "sensor.outlier_id_rate": "wrong ids",
+    "landmarks.ambiguous_pairs": "ambiguous landmark pairs",
+}
+
+
+def sweeps(manifest: dict[str, Any]) -> dict[tuple[str, str], dict[float, str]]:
+    """(sweep group, parameter) -> {parameter value: scenario name} from the suite's
+    resolved scenario entries (sweep_name / sweep_param / sweep_value, or a nested
+    {"sweep": {"param", "value"}} beside "base")."""
+    out: dict[tuple[str, str], dict[float, str]] = {}
+    for entry in (manifest.get("config") or {}).get("scenarios") or []:
+        if not isinstance(entry, dict):
+            continue
+        sw = entry.get("sweep") if isinstance(entry.get("sweep"), dict) else {
+            "param": entry.get("sweep_param"), "value": entry.get("sweep_value")}
+        if sw.get("param") is None or sw.get("value") is None:
+            continue
+        group = entry.get("sweep_name") or entry.get("base") or entry.get("source") or ""
+        key = (str(group), str(sw["param"]))
+        out.setdefault(key, {})[float(sw["value"])] = str(entry.get("name"))
+    return out
+
+
+

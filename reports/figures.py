@@ -9,6 +9,8 @@ Every ``plot_*_on_axes(ax, ...)`` takes plain numpy arrays / pandas tables, neve
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import matplotlib
@@ -30,7 +32,29 @@ ESTIMATOR_COLOURS: dict[str, str] = {
 }
 TRUTH_COLOUR = "#000000"
 DEAD_RECKONING_COLOUR = "#7f7f7f"
-_EXTRA = ["#8C564B", "#17BECF", "#9467BD", "#E377C2", "#7F7F00"]
+# Colours for estimators not in the table, handed out in suite order by colours_for() so that
+# no two estimators of one report share a colour.
+_EXTRA = ["#8C564B", "#17BECF", "#9467BD", "#E377C2", "#7F7F00", "#1F3A93", "#B8860B",
+          "#2CA02C", "#A0522D", "#4B0082"]
+_ASSIGNED: dict[str, str] = {}
+
+
+@contextmanager
+def colours_for(names: Sequence[str]) -> Iterator[None]:
+    """Within the block, the estimators ``names`` (in this order) not in ESTIMATOR_COLOURS get
+    the colours of _EXTRA that none of the listed table estimators uses, one each (cycling
+    only beyond ten such estimators)."""
+    used = {ESTIMATOR_COLOURS[n] for n in names if n in ESTIMATOR_COLOURS}
+    pool = [c for c in _EXTRA if c not in used]
+    others = [n for n in names if n not in ESTIMATOR_COLOURS]
+    saved = dict(_ASSIGNED)
+    _ASSIGNED.clear()
+    _ASSIGNED.update({n: pool[i % len(pool)] for i, n in enumerate(others)})
+    try:
+        yield
+    finally:
+        _ASSIGNED.clear()
+        _ASSIGNED.update(saved)
 
 
 # A dash pattern, marker and width per estimator, so lines that coincide (isam2 online under
@@ -59,9 +83,12 @@ def line_style(name: str) -> dict[str, object]:
 
 
 def estimator_colour(name: str) -> str:
-    """The colour of an estimator (a stable fallback for names not in the table)."""
+    """The colour of an estimator: the table's, else the one colours_for() gave it, else a
+    stable fallback from its name."""
     if name in ESTIMATOR_COLOURS:
         return ESTIMATOR_COLOURS[name]
+    if name in _ASSIGNED:
+        return _ASSIGNED[name]
     return _EXTRA[sum(map(ord, name)) % len(_EXTRA)]
 
 
@@ -84,8 +111,6 @@ def save_png(fig: Figure, path: Path) -> Path:
 # Report figures (the section modules of slamcmp.reports compose them). Each draws on the
 # Axes it is given, from plain arrays; none creates a figure or touches pyplot state.
 # --------------------------------------------------------------------------------------------
-
-from collections.abc import Sequence  # noqa: E402
 
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402

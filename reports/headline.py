@@ -22,8 +22,8 @@ from typing import Any
 
 from slamcmp.metrics.summary import ALL_SEEDS
 from slamcmp.reports.data import RunData, Scenario
-from slamcmp.reports.stats import percent, rank
-from slamcmp.reports.text import pct
+from slamcmp.reports.stats import rank
+from slamcmp.reports.text import coverage, pct
 from slamcmp.reports.verdicts import ATE, STEP_TIME, amortised, ranked_estimators
 
 ONLINE, FINAL, BOTH = "online", "final", "online = final"
@@ -160,7 +160,7 @@ def headline(data: RunData, scenarios: list[Scenario]) -> dict[str, Any]:
         _mark(data, sc, mine)
         rows += mine
     return {"columns": HEADLINE, "rows": rows,
-            "confidence": percent(data.confidence), "all_seeds": ALL_SEEDS}
+            "confidence": coverage(data.alpha), "all_seeds": ALL_SEEDS}
 
 
 def _mark(data: RunData, sc: Scenario, rows: list[dict[str, Any]]) -> None:

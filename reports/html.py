@@ -1,7 +1,9 @@
 """The HTML report: ``build_report(DIR)`` writes ``DIR/report/index.html`` and its PNG figures.
 
 Reads only the run directory (manifest.json, trials/, steps/, metrics.csv, failures.csv,
-check.json; :mod:`slamcmp.reports.data`); never re-runs an estimator. Building twice gives
+check.json; :mod:`slamcmp.reports.data`); re-runs no estimator except the trials whose
+particle cloud or grid belief the localization snapshots show (:mod:`.localization`; the
+page names them). Building twice gives
 identical bytes: the only date on the page is the manifest's, every table and figure is
 produced in sorted order, element ids are fixed, and PNGs carry no timestamps
 (:func:`slamcmp.reports.figures.save_png`).
@@ -30,7 +32,7 @@ from slamcmp import store
 from slamcmp.reports import figures as F
 from slamcmp.reports.closures import closure_figure
 from slamcmp.reports.consistency import consistency_study
-from slamcmp.reports.data import RunData, Scenario
+from slamcmp.reports.data import RunData, Scenario, estimator_order
 from slamcmp.reports.errors import error_figure
 from slamcmp.reports.failures import check_section, failed_trials
 from slamcmp.reports.headline import headline
@@ -39,7 +41,7 @@ from slamcmp.reports.localization import localization_section
 from slamcmp.reports.maps import map_figure
 from slamcmp.reports.nees import nees_figure, summary_figure
 from slamcmp.reports.real import real_section
-from slamcmp.reports.robustness import stress_tables
+from slamcmp.reports.robustness import stress_section, stress_tables
 from slamcmp.reports.scaling import scaling
 from slamcmp.reports.text import DASH, fmt
 from slamcmp.reports.timing import timing_figure
@@ -99,7 +101,8 @@ def build_report(run_dir: Path) -> Path:
         old.unlink()
     sink = FigureSink(out)
     scenarios = data.scenarios()
-    with matplotlib.rc_context(F.PAPER_RC):
+    names = estimator_order(data.manifest, {t.estimator for t in data.trials})
+    with matplotlib.rc_context(F.PAPER_RC), F.colours_for(names):
         sections = [_scenario_section(data, sink, sc) for sc in scenarios]
         sweeps = scaling(data, sink)
         localization = localization_section(data, sink, scenarios)
@@ -112,7 +115,8 @@ def build_report(run_dir: Path) -> Path:
         "failures": failed_trials(run_dir, data.trials),
         "scenarios": sections,
         "scaling": sweeps,
-        "robustness": stress_tables(data.metrics),
+        "robustness": stress_section(stress_tables(data.metrics, data.manifest,
+                                                   data.confidence)),
         "localization": localization,
         "figures": sink.figures,
         "has_metrics": (run_dir / "metrics.csv").exists(),

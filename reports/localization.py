@@ -40,14 +40,18 @@ def localization_scenarios(data: RunData, scenarios: list[Scenario]) -> list[Sce
 
 def localization_section(data: RunData, sink: FigureSink,
                          scenarios: list[Scenario]) -> dict[str, Any] | None:
-    """The section's figures and its table (None when no scenario is a localization one)."""
+    """The section's figures, its table and the trials its snapshots re-ran ("replayed"; None
+    when no scenario is a localization one)."""
     locs = localization_scenarios(data, scenarios)
     if not locs:
         return None
     figs = [error_time_figure(data, sink, locs), convergence_figure(data, sink, locs)]
     for sc in locs:
         figs.append(snapshot_figure(data, sink, sc))
-    return {"figures": [f for f in figs if f is not None], "table": _table(data, locs)}
+    replayed = sorted({f"{e} ({sc.name}, seed {sc.seed})" for sc in locs
+                       for e in snapshot_rows(data, sc)})
+    return {"figures": [f for f in figs if f is not None], "table": _table(data, locs),
+            "replayed": replayed}
 
 
 # ------------------------------------------------------------------------------ figures
@@ -185,12 +189,20 @@ def _state(est: Any) -> Any:
     return ("particles", est.x.copy(), np.exp(est.logw))
 
 
-def snapshot_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | None:
+def snapshot_rows(data: RunData, sc: Scenario) -> list[str]:
+    """The estimators whose belief the snapshot figure shows (re-run from their trial files):
+    the first grid-loc and the first mcl of the scenario with a finished trial of its seed."""
+    if sc.seed is None:
+        return []
     kinds = {e: data.kinds.get(e) for e in sc.estimators}
     rows = [e for e in sc.estimators if kinds[e] == "grid-loc"][:1] + \
         [e for e in sc.estimators if kinds[e] == "mcl"][:1]
-    rows = [e for e in rows if (e, sc.seed) in sc.trials and sc.trials[(e, sc.seed)].ok]
-    if not rows or sc.seed is None:
+    return [e for e in rows if (e, sc.seed) in sc.trials and sc.trials[(e, sc.seed)].ok]
+
+
+def snapshot_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | None:
+    rows = snapshot_rows(data, sc)
+    if not rows:
         return None
     steps = SNAPSHOT_STEPS.get(sc.name, DEFAULT_SNAPSHOTS)
     fig = F.new_figure(3.2 * len(steps), 3.3 * len(rows))

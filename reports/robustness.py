@@ -1,18 +1,30 @@
-"""Report section: ATE, pose ANEES and association scores against the stress level (the
-``robustness`` suite's sweeps: scenario labels ``<group>-<level>``), per estimator and
-association method, with generated sentences on which estimator holds up under which regime.
+"""Report section: ATE, pose ANEES and association scores against the stress level, for suites
+that sweep a stress parameter of the data ([[sweep]] entries whose parameter is one of
+:data:`STRESS`: clutter, gross outliers, wrong ids, ambiguous landmark pairs), per estimator,
+with generated sentences on which estimator holds up under which regime.
 
-Reads the cross-seed mean of each metric (the per-seed rows averaged, seed "all" excluded);
-draws nothing itself (a table and sentences, like :mod:`.headline`).
+The table shows the mean over seeds of each metric (per-seed rows of metrics.csv). The
+sentences compare seed by seed (:mod:`slamcmp.reports.stats`): "lowest ATE beyond the seed
+spread" only when the paired interval excludes 0; "degrades" only when the mean ATE at the
+highest level is more than 20% above the lowest level's and above it beyond the spread (same
+seeds, the stress the only difference); "holds up" when the mean ATE stays within 20% across
+the levels. Sweeps of other parameters (landmark count, steps) are the scaling section's.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from slamcmp.reports.data import STRESS_PARAMS as STRESS
+from slamcmp.reports.data import sweeps
+from slamcmp.reports.stats import CONFIDENCE, paired, rank
+from slamcmp.reports.text import fmt
 
 #: The metrics of the table: (metric name, phase, column label).
 COLUMNS = (
@@ -22,75 +34,118 @@ COLUMNS = (
     ("assoc_recall", "final", "recall"),
     ("outliers_accepted_frac", "final", "outliers accepted"),
 )
+ATE = "ate_trans_rmse_m"
+HOLD = 1.2  # "holds up": mean ATE at every level within 20% of the lowest level's
 
 
 @dataclass(frozen=True)
 class StressTable:
-    """One stress group: levels (L,) ascending, estimators (E,), values[metric] (E, L) means
-    over seeds (NaN where missing), sentences."""
+    """One stress sweep: group (the sweep's name), param (its recipe key), levels (L,)
+    ascending, estimators (E,), values[metric] (E, L) means over seeds (NaN where missing),
+    sentences."""
 
     group: str
+    param: str
     levels: tuple[float, ...]
     estimators: tuple[str, ...]
     values: dict[str, np.ndarray]
     sentences: tuple[str, ...]
 
 
-def _groups(names: list[str]) -> dict[str, dict[float, str]]:
-    out: dict[str, dict[float, str]] = {}
-    for n in names:
-        head, _, tail = n.rpartition("-")
-        try:
-            level = float(tail)
-        except ValueError:
-            continue
-        if head:
-            out.setdefault(head, {})[level] = n
-    return {g: v for g, v in out.items() if len(v) >= 2}
+def _per_seed(m: pd.DataFrame, scenario: str, e: str, metric: str, phase: str
+              ) -> dict[int, float]:
+    rows = m[(m["scenario"] == scenario) & (m["estimator"] == e) & (m["metric"] == metric)
+             & (m["phase"] == phase)]
+    return {int(s): float(v) for s, v in zip(rows["seed"], pd.to_numeric(rows["value"],
+                                                                        errors="coerce"),
+                                             strict=True)}
 
 
-def _sentences(group: str, levels: tuple[float, ...], ests: tuple[str, ...],
-               ate: np.ndarray) -> tuple[str, ...]:
+def _sentences(what: str, levels: tuple[float, ...], ests: tuple[str, ...],
+               ate: Mapping[tuple[str, float], dict[int, float]], mean: np.ndarray,
+               confidence: float) -> tuple[str, ...]:
     out = []
-    top = ate[:, -1]
-    if np.isfinite(top).any():
-        best = int(np.nanargmin(top))
-        out.append(f"Under {group} at level {levels[-1]:g}, {ests[best]} has the lowest ATE "
-                   f"({top[best]:.3g} m).")
+    top = levels[-1]
+    r = rank({e: ate[(e, top)] for e in ests if ate.get((e, top))}, confidence=confidence)
+    if r.best is not None:
+        if r.marked:
+            lead = " and ".join(r.marked)
+            out.append(f"Under {what} at {top:g}, {lead} {'has' if len(r.marked) == 1 else 'have'}"
+                       f" the lowest ATE beyond the seed spread ({r.best}: "
+                       f"{fmt(r.means[r.best])} m).")
+        else:
+            out.append(f"Under {what} at {top:g}, {r.best} has the lowest mean ATE "
+                       f"({fmt(r.means[r.best])} m), not beyond the seed spread of "
+                       f"{' and '.join(e for e in r.leaders if e != r.best) or 'the others'}.")
     for i, e in enumerate(ests):
-        a0, a1 = ate[i, 0], ate[i, -1]
-        if math.isfinite(a0) and math.isfinite(a1) and a0 > 0:
-            if a1 > 2.0 * a0:
-                out.append(f"{e} degrades under {group}: ATE {a0:.3g} m at {levels[0]:g}, "
-                           f"{a1:.3g} m at {levels[-1]:g} ({a1 / a0:.1f}x).")
-    held = [e for i, e in enumerate(ests) if math.isfinite(ate[i, 0]) and
-            math.isfinite(ate[i, -1]) and ate[i, 0] > 0 and ate[i, -1] <= 1.2 * ate[i, 0]]
+        a0, a1 = mean[i, 0], mean[i, -1]
+        p = paired(ate.get((e, levels[0]), {}), ate.get((e, top), {}), confidence)
+        if math.isfinite(a0) and math.isfinite(a1) and a0 > 0 and a1 > HOLD * a0 \
+                and p.a_better:
+            out.append(f"{e} degrades under {what}: mean ATE {fmt(a0)} m at {levels[0]:g}, "
+                       f"{fmt(a1)} m at {top:g} ({fmt(a1 / a0, 2)}x, beyond the seed spread).")
+    held = [e for i, e in enumerate(ests) if np.isfinite(mean[i]).all() and mean[i, 0] > 0
+            and float(np.max(mean[i])) <= HOLD * mean[i, 0]]
     if held:
-        out.append(f"Holding up under {group} (ATE within 20 % across levels): "
-                   f"{', '.join(held)}.")
+        out.append(f"Holding up under {what} (mean ATE within {round(100 * (HOLD - 1))}% "
+                   f"across levels): {', '.join(held)}.")
     return tuple(out)
 
 
-def stress_tables(metrics: pd.DataFrame) -> list[StressTable]:
-    """The tables of every stress group found in ``metrics`` (a run's metrics.csv)."""
-    m = metrics[metrics["seed"].astype(str) != "all"]
+def stress_tables(metrics: pd.DataFrame, manifest: dict[str, Any],
+                  confidence: float = CONFIDENCE) -> list[StressTable]:
+    """The tables of every stress sweep of the suite (``manifest``) found in ``metrics``
+    (a run's metrics.csv)."""
+    if metrics.empty or "seed" not in metrics:
+        return []
+    m = metrics[metrics["seed"].astype(str).str.fullmatch(r"\d+")]
     out = []
-    for group, by_level in sorted(_groups(sorted(m["scenario"].unique())).items()):
+    for (group, param), by_level in sorted(sweeps(manifest).items()):
+        if param not in STRESS or len(by_level) < 2:
+            continue
         levels = tuple(sorted(by_level))
-        sub = m[m["scenario"].isin(by_level.values())]
-        ests = tuple(sorted(sub["estimator"].unique()))
+        sub = m[m["scenario"].isin(list(by_level.values()))]
+        if sub.empty:
+            continue
+        ests = tuple(sorted(sub["estimator"].astype(str).unique()))
         values = {}
+        seeds: dict[tuple[str, float], dict[int, float]] = {}
         for metric, phase, _ in COLUMNS:
             v = np.full((len(ests), len(levels)), np.nan)
-            rows = sub[(sub["metric"] == metric) & (sub["phase"] == phase)]
-            mean = rows.groupby(["estimator", "scenario"])["value"].mean()
             for i, e in enumerate(ests):
                 for j, lv in enumerate(levels):
-                    v[i, j] = float(mean.get((e, by_level[lv]), np.nan))
+                    d = _per_seed(sub, by_level[lv], e, metric, phase)
+                    fin = [x for x in d.values() if math.isfinite(x)]
+                    v[i, j] = float(np.mean(fin)) if fin else math.nan
+                    if metric == ATE:
+                        seeds[(e, lv)] = d
             values[metric] = v
-        out.append(StressTable(group, levels, ests, values,
-                               _sentences(group, levels, ests, values["ate_trans_rmse_m"])))
+        out.append(StressTable(group, param, levels, ests, values,
+                               _sentences(STRESS[param], levels, ests, seeds, values[ATE],
+                                          confidence)))
     return out
 
 
-__all__ = ["COLUMNS", "StressTable", "stress_tables"]
+def stress_section(tables: list[StressTable]) -> list[dict[str, Any]]:
+    """The template's rows: per table {"group", "what", "param", "head", "rows", "sentences"},
+    each row [estimator, then per level the COLUMNS values as text]."""
+    out = []
+    for t in tables:
+        cols = [c for c in COLUMNS if np.isfinite(t.values[c[0]]).any()]  # drop empty ones
+        head = ["estimator"] + [f"{label} @ {lv:g}" for _, _, label in cols for lv in t.levels]
+        rows = []
+        for i, e in enumerate(t.estimators):
+            if not any(np.isfinite(t.values[m][i]).any() for m, _, _ in cols):
+                continue  # every trial of e failed (or has no such metric)
+            cells = [e]
+            for metric, _, _ in cols:
+                for j in range(len(t.levels)):
+                    x = float(t.values[metric][i, j])
+                    cells.append(fmt(x) if math.isfinite(x) else "\u2014")
+            rows.append(cells)
+        out.append({"group": t.group, "what": STRESS[t.param], "param": t.param,
+                    "head": head, "rows": rows, "sentences": list(t.sentences)})
+    return out
+
+
+__all__ = ["COLUMNS", "STRESS", "StressTable", "stress_section", "stress_tables"]

@@ -1,5 +1,6 @@
 """Report section: cost against landmark count or steps for suites that sweep a parameter
-([[sweep]] entries of the suite), log-log with a fitted power law t = a n^b."""
+([[sweep]] entries of the suite; not the stress parameters, which are the robustness
+section's), log-log with a fitted power law t = a n^b."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from slamcmp.reports import figures as F
-from slamcmp.reports.data import RunData, estimator_order
+from slamcmp.reports.data import STRESS_PARAMS, RunData, estimator_order, sweeps
 from slamcmp.reports.layout import FigureSink
 from slamcmp.reports.text import fmt, slug
 
@@ -25,31 +26,13 @@ def scaling_fit(x: np.ndarray, t: np.ndarray) -> tuple[float, float]:
     return b, float(np.exp(np.mean(np.log(t[good]) - b * np.log(x[good]))))
 
 
-def sweeps(manifest: dict[str, Any]) -> dict[tuple[str, str], dict[float, str]]:
-    """(sweep group, parameter) -> {parameter value: scenario name} from the suite's
-    resolved scenario entries (sweep_name / sweep_param / sweep_value, or a nested
-    {"sweep": {"param", "value"}} beside "base")."""
-    out: dict[tuple[str, str], dict[float, str]] = {}
-    for entry in (manifest.get("config") or {}).get("scenarios") or []:
-        if not isinstance(entry, dict):
-            continue
-        sw = entry.get("sweep") if isinstance(entry.get("sweep"), dict) else {
-            "param": entry.get("sweep_param"), "value": entry.get("sweep_value")}
-        if sw.get("param") is None or sw.get("value") is None:
-            continue
-        group = entry.get("sweep_name") or entry.get("base") or entry.get("source") or ""
-        key = (str(group), str(sw["param"]))
-        out.setdefault(key, {})[float(sw["value"])] = str(entry.get("name"))
-    return out
-
-
 def scaling(data: RunData, sink: FigureSink) -> list[dict[str, Any]]:
     """Log-log time against landmark count / steps for scenarios that sweep a parameter:
     per sweep {"base", "param", "figure", "rows": [{"estimator", "exponent",
     "exponent_total"}]}."""
     out = []
     for (base, param), values in sorted(sweeps(data.manifest).items()):
-        if len(values) < 2:
+        if len(values) < 2 or param in STRESS_PARAMS:  # stress sweeps: the robustness section
             continue
         xs = np.array(sorted(values))
         fig = F.new_figure(10.0, 4.2)

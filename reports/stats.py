@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from slamcmp.reports.text import coverage
+
 CONFIDENCE = 0.95  # of the paired-difference interval
 
 
@@ -71,11 +73,6 @@ def paired(a: Mapping[int, float], b: Mapping[int, float],
     return Paired(n, m, lo, hi, a_lo, b_lo, p)
 
 
-def percent(confidence: float) -> str:
-    """0.95 -> "95%", 0.7 -> "70%", 0.999 -> "99.9%"."""
-    return f"{100 * confidence:.4g}%"
-
-
 @dataclass(frozen=True)
 class Ranking:
     """Candidates (name -> per-seed values) ordered by mean, lowest first (``order``, with
@@ -96,7 +93,7 @@ class Ranking:
     @property
     def level(self) -> str:
         """The confidence level as the page prints it ("95%")."""
-        return percent(self.confidence)
+        return coverage(1.0 - self.confidence)
 
     @property
     def marked(self) -> tuple[str, ...]:
@@ -132,4 +129,4 @@ def rank(values: Mapping[str, Mapping[int, float]], *, higher_is_better: bool = 
     return Ranking(order, shown, best, vs, leaders, separated, n_seeds, confidence)
 
 
-__all__ = ["CONFIDENCE", "Paired", "Ranking", "paired", "percent", "rank"]
+__all__ = ["CONFIDENCE", "Paired", "Ranking", "paired", "rank"]

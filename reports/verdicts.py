@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from slamcmp.reports.data import RunData, Scenario
-from slamcmp.reports.stats import Ranking, percent, rank
-from slamcmp.reports.text import fmt
+from slamcmp.reports.stats import Ranking, rank
+from slamcmp.reports.text import coverage, fmt, pct
 
 ATE = "ate_trans_rmse_m"
 STEP_TIME = "time_per_step_median_s"
@@ -34,14 +34,27 @@ NEEDS = (
 PHASE_LABEL = {"online": "Online (pose k from data up to k)", "final": "Final (after finish())"}
 
 
+class Consistency(NamedTuple):
+    """The cross-seed pose ANEES of one estimator and phase: the verdict (steps inside the
+    band, :mod:`slamcmp.metrics.consistency`), the mean over steps, the runs and the share of
+    steps inside the band."""
+
+    phase: str
+    verdict: str
+    mean: float
+    n_runs: int
+    inside: float
+
+
 @dataclass(frozen=True)
 class ScenarioVerdict:
     """The findings of one scenario: accuracy[phase] (ATE [m] rankings), step_cost (median
     step() time [s], estimators with an online estimate), total_cost (time including
-    finish() per step [s], every estimator), consistency[estimator] = [(phase, verdict,
-    mean ANEES, n_runs)], failed[estimator] = seeds whose trial failed, finish_heavy[e] =
-    (time_finish_s, time_total_s) [s] of estimators without an online estimate, excluded: names not
-    ranked with why, sentences (the paragraph) and when[need] (the table cells)."""
+    finish() per step [s], every estimator), consistency[estimator] = [:class:`Consistency`
+    per phase], band: the level of the chi-square band ("95%"), failed[estimator] = seeds
+    whose trial failed, finish_heavy[e] = (time_finish_s, time_total_s) [s] of estimators
+    without an online estimate, excluded: names not ranked with why, sentences (the
+    paragraph) and when[need] (the table cells)."""
 
     scenario: str
     anchor: str
@@ -50,7 +63,8 @@ class ScenarioVerdict:
     accuracy: dict[str, Ranking]
     step_cost: Ranking
     total_cost: Ranking
-    consistency: dict[str, list[tuple[str, str, float, int]]]
+    consistency: dict[str, list[Consistency]]
+    band: str
     failed: dict[str, list[int]]
     finish_heavy: dict[str, tuple[float, float]]
     excluded: dict[str, str]
@@ -110,12 +124,13 @@ def scenario_verdict(data: RunData, sc: Scenario) -> ScenarioVerdict:
     step_cost = rank({e: data.seed_values(sc.name, e, "online", STEP_TIME)
                       for e in ests if "online" in phases[e]}, confidence=data.confidence)
     total_cost = rank({e: amortised(data, sc, e) for e in ests}, confidence=data.confidence)
-    cons: dict[str, list[tuple[str, str, float, int]]] = {}
+    cons: dict[str, list[Consistency]] = {}
     for e in ests:
         for ph in phases[e]:
             x = data.cross_seed(sc, e, ph, "pose")
             if x is not None and math.isfinite(x.mean):
-                cons.setdefault(e, []).append((ph, x.verdict, x.mean, x.n_runs))
+                cons.setdefault(e, []).append(
+                    Consistency(ph, x.verdict, x.mean, x.n_runs, x.frac_inside))
     failed = {e: failed_seeds(data, sc, e) for e in sc.estimators}
     heavy = {}
     for e in ests:
@@ -125,7 +140,7 @@ def scenario_verdict(data: RunData, sc: Scenario) -> ScenarioVerdict:
             if f is not None and t is not None:
                 heavy[e] = (f, t)
     v = ScenarioVerdict(sc.name, sc.anchor, len(sc.seeds), sc.has_truth, acc, step_cost,
-                        total_cost, cons, failed, heavy, excluded, [], {})
+                        total_cost, cons, coverage(data.alpha), failed, heavy, excluded, [], {})
     v.sentences.extend(sentences(data, sc, v, phases))
     v.when.update(when_cells(v))
     return v
@@ -176,31 +191,37 @@ def accuracy_sentence(label: str, r: Ranking) -> str | None:
 
 
 def consistency_sentence(v: ScenarioVerdict) -> str | None:
-    """The pose ANEES verdicts (metrics.csv), grouped by verdict, with the range of means."""
+    """The pose ANEES verdicts (metrics.csv), grouped by verdict. The verdict counts the steps
+    inside the band, so the sentence gives that share beside the mean over steps (which a few
+    steps far outside can lift above the band of a consistent estimator)."""
     if not v.consistency:
         return None
-    groups: dict[str, list[tuple[str, float]]] = {}
-    n_runs = max(n for rows in v.consistency.values() for *_, n in rows)
+    groups: dict[str, list[tuple[str, Consistency]]] = {}
+    n_runs = max(c.n_runs for rows in v.consistency.values() for c in rows)
     for e, rows in v.consistency.items():
-        same = len(rows) == 2 and rows[0][1:3] == rows[1][1:3]
-        for ph, verdict, mean, _ in rows[:1] if same else rows:
-            tag = e if same or len(rows) == 1 else f"{e} ({ph})"
-            groups.setdefault(verdict, []).append((tag, mean))
+        same = len(rows) == 2 and rows[0][1:3] == rows[1][1:3] and rows[0].inside == rows[1].inside
+        for c in rows[:1] if same else rows:
+            tag = e if same or len(rows) == 1 else f"{e} {c.phase}"
+            groups.setdefault(c.verdict, []).append((tag, c))
     order = [k for k in ("consistent", "optimistic", "pessimistic", "undefined") if k in groups]
     runs = "one run" if n_runs == 1 else f"{n_runs} runs"
+    test = f"the pose ANEES test over {runs} ({v.band} band; ANEES 3 expected)"
 
-    def rng(items: list[tuple[str, float]]) -> str:
-        vals = [x for _, x in items]
-        lo, hi = min(vals), max(vals)
-        return fmt(lo) if fmt(lo) == fmt(hi) else f"{fmt(lo)} to {fmt(hi)}"
+    def span(xs: list[str]) -> str:
+        lo, hi = xs[0], xs[-1]
+        return lo if lo == hi else f"{lo} to {hi}"
 
     if order == ["consistent"]:
-        return (f"All are consistent by the pose ANEES test over {runs} (mean ANEES "
-                f"{rng(groups['consistent'])}, 3 expected).")
+        cs = [c for _, c in groups["consistent"]]
+        inside = span([pct(x) for x in sorted(c.inside for c in cs)])
+        means = span([fmt(x) for x in sorted(c.mean for c in cs)])
+        return (f"All are consistent by {test}: {inside} of the steps inside the band, mean "
+                f"ANEES {means}.")
     what = {"optimistic": "optimistic (over-confident)",
             "pessimistic": "pessimistic (under-confident)"}
-    return (f"Pose ANEES test over {runs} (3 expected): " + "; ".join(
-        f"{what.get(k, k)}: " + ", ".join(f"{t} {fmt(x)}" for t, x in groups[k])
+    return (f"By {test}: " + "; ".join(
+        f"{what.get(k, k)}: " + ", ".join(f"{t} ({pct(c.inside)} of the steps inside, ANEES "
+                                          f"{fmt(c.mean)})" for t, c in groups[k])
         for k in order) + ".")
 
 
@@ -241,13 +262,17 @@ def cost_sentence(v: ScenarioVerdict, n_steps: int | None) -> str | None:
     return s + "."
 
 
+def _seeds(n: int) -> str:
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
 def failure_sentence(v: ScenarioVerdict) -> str:
     bad = {e: s for e, s in v.failed.items() if s}
     if not bad:
-        return f"Every trial finished ({v.n_seeds} seed(s) per estimator)."
+        return f"Every trial finished ({_seeds(v.n_seeds)} per estimator)."
     return "Failed: " + "; ".join(
-        f"{e} in {len(s)} of {v.n_seeds} seed(s) (seed {', '.join(map(str, s))})"
-        for e, s in bad.items()) + "."
+        f"{e} in {len(s)} of {_seeds(v.n_seeds)} (seed{'s' if len(s) > 1 else ''} "
+        f"{', '.join(map(str, s))})" for e, s in bad.items()) + "."
 
 
 def sentences(data: RunData, sc: Scenario, v: ScenarioVerdict,
@@ -292,10 +317,10 @@ def _cell(r: Ranking) -> str:
 
 def when_cells(v: ScenarioVerdict) -> dict[str, str]:
     cons = [e for e, rows in v.consistency.items()
-            if rows and all(verdict == "consistent" for _, verdict, _, _ in rows)]
+            if rows and all(c.verdict == "consistent" for c in rows)]
     some = [e for e, rows in v.consistency.items()
-            if rows and not all(verdict == "consistent" for _, verdict, _, _ in rows)
-            and any(verdict == "consistent" for _, verdict, _, _ in rows)]
+            if rows and not all(c.verdict == "consistent" for c in rows)
+            and any(c.verdict == "consistent" for c in rows)]
     c = ", ".join(cons) or ("none" if v.consistency else "\u2014")
     if some:
         c += "; in one phase only: " + ", ".join(some)
@@ -338,7 +363,7 @@ def verdicts(data: RunData, scenarios: list[Scenario]) -> dict[str, Any]:
     "confidence": "95%" (1 - the suite's alpha)} for the template."""
     vs = [scenario_verdict(data, sc) for sc in scenarios]
     return {"scenarios": vs, "overview": overview(vs), "needs": NEEDS,
-            "confidence": percent(data.confidence)}
+            "confidence": coverage(data.alpha)}
 
 
 __all__ = ["NEEDS", "ScenarioVerdict", "accuracy_sentence", "scenario_verdict", "verdicts"]

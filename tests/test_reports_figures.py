@@ -91,3 +91,17 @@ def test_save_png_is_byte_identical(tmp_path):
     a, b = draw(tmp_path / "a.png"), draw(tmp_path / "b.png")
     assert a == b and a[:8] == b"\x89PNG\r\n\x1a\n"
     assert b"Software" not in a and b"Creation" not in a
+
+
+def test_no_two_estimators_of_a_report_share_a_colour():
+    """Names outside the colour table (variants, localization estimators, user estimators)
+    get distinct colours, none equal to a table estimator's in the same report; outside the
+    block the assignment is gone."""
+    names = ["ekf", "isam2-nn", "mcl", "ekf-loc", "isam2", "grid-loc", "fg-loc", "batch-gnc",
+             "isam2-jcbb", "fixed-lag", "batch", "ekf-fej", "sliding-window", "my-filter"]
+    before = F.estimator_colour("mcl")
+    with F.colours_for(names):
+        colours = [F.estimator_colour(n) for n in names]
+        assert len(set(colours)) == len(names)
+        assert F.estimator_colour("ekf") == F.ESTIMATOR_COLOURS["ekf"]
+    assert F.estimator_colour("mcl") == before

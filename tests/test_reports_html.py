@@ -619,7 +619,7 @@ def test_first_screen_states_the_findings(soup, metrics: pd.DataFrame):
            "over 2 seeds" in text
     assert "pose ANEES test over 2 runs" in text
     assert "Cost per step: median step() time" in text
-    assert "Every trial finished (2 seed(s) per estimator)." in text
+    assert "Every trial finished (2 seeds per estimator)." in text
     assert "Not ranked: ekf-ideal (oracle reference)." in text
     _, rows = _table(soup.find(id="which-to-use"))
     assert [r[0] for r in rows] == ["circle", "loop"]

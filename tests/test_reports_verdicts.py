@@ -11,7 +11,16 @@ from scipy import stats as st
 
 from slamcmp.reports.consistency import huang_study, ordering_sentences
 from slamcmp.reports.stats import paired, rank
-from slamcmp.reports.verdicts import accuracy_sentence
+from slamcmp.reports.verdicts import Consistency as C
+from slamcmp.reports.verdicts import (
+    ScenarioVerdict,
+    accuracy_sentence,
+    consistency_sentence,
+    cost_sentence,
+    failure_sentence,
+    overview,
+    when_cells,
+)
 
 
 def test_paired_interval_and_sign_counts():
@@ -76,3 +85,67 @@ def test_huang_ordering_only_on_the_study_suite_and_with_its_numbers():
     assert huang_study({"config": {"summary": "consistency study (after Huang et al. 2010)"}})
     assert huang_study({"config": {"study": "huang2010"}})
     assert not huang_study({"config": {"summary": "smoke test: one loop"}})
+
+
+def _verdict(**kw) -> ScenarioVerdict:
+    base = dict(scenario="s", anchor="scenario-1", n_seeds=10, has_truth=True,
+                accuracy={"online": rank({}), "final": rank({})}, step_cost=rank({}),
+                total_cost=rank({}), consistency={}, band="95%", failed={}, finish_heavy={},
+                excluded={}, sentences=[], when={})
+    return ScenarioVerdict(**(base | kw))
+
+
+def test_consistency_failure_and_table_cells_follow_the_verdicts():
+    v = _verdict(consistency={
+        "ekf": [C("online", "optimistic", 6.1, 20, 0.4), C("final", "optimistic", 6.1, 20, 0.4)],
+        "isam2": [C("online", "consistent", 3.0, 20, 0.96),
+                  C("final", "pessimistic", 1.2, 20, 0.3)],
+        "batch": [C("final", "consistent", 2.9, 20, 0.95)]}, failed={"ekf": [], "batch": [3, 7]})
+    # a filter's equal phases are named once; differing phases are named apart
+    assert consistency_sentence(v) == (
+        "By the pose ANEES test over 20 runs (95% band; ANEES 3 expected): consistent: isam2 "
+        "online (96% of the steps inside, ANEES 3), batch (95% of the steps inside, ANEES "
+        "2.9); optimistic (over-confident): ekf (40% of the steps inside, ANEES 6.1); "
+        "pessimistic (under-confident): isam2 final (30% of the steps inside, ANEES 1.2).")
+    assert failure_sentence(v) == "Failed: batch in 2 of 10 seeds (seeds 3, 7)."
+    assert when_cells(v)["consistent"] == "batch; in one phase only: isam2"
+    assert failure_sentence(_verdict(n_seeds=1, failed={"ekf": []})) == (
+        "Every trial finished (1 seed per estimator).")
+    # the verdict counts steps inside: a mean lifted above the band by a few far-out steps
+    # is stated beside the share inside
+    ok = _verdict(consistency={"ekf": [C("online", "consistent", 2.5, 5, 0.97)],
+                               "fixed-lag": [C("final", "consistent", 5.4, 5, 0.85)]})
+    assert consistency_sentence(ok) == (
+        "All are consistent by the pose ANEES test over 5 runs (95% band; ANEES 3 expected): "
+        "85% to 97% of the steps inside the band, mean ANEES 2.5 to 5.4.")
+
+
+def test_cost_sentence_counts_finish_and_marks_only_beyond_the_spread():
+    step = rank({"ekf": {0: 0.9e-3, 1: 1.0e-3}})
+    total = rank({"ekf": {0: 1.0e-3, 1: 1.1e-3}, "batch": {0: 5.0e-3, 1: 5.2e-3}})
+    v = _verdict(step_cost=step, total_cost=total, finish_heavy={"batch": (1.2, 1.25)})
+    assert cost_sentence(v, 200) == (
+        "Cost per step: median step() time 0.95 ms (ekf); including finish(), amortised over "
+        "the 200 steps, from 1.05 ms (ekf) to 5.1 ms (batch); batch does its work in finish() "
+        "(1.2 s of 1.25 s); ekf is the cheapest including finish() beyond the seed spread.")
+    close = rank({"ekf": {0: 1.0e-3, 1: 6.0e-3}, "batch": {0: 5.0e-3, 1: 5.2e-3}})
+    s = cost_sentence(_verdict(step_cost=step, total_cost=close), 200)
+    assert "cheapest" not in s and s.endswith("from 3.5 ms (ekf) to 5.1 ms (batch).")
+
+
+def test_overview_counts_the_scenarios_each_estimator_leads():
+    sep = rank({"isam2": {0: 0.10, 1: 0.12, 2: 0.11}, "ekf": {0: 0.20, 1: 0.25, 2: 0.22}})
+    tie = rank({"isam2": {0: 0.10, 1: 0.30, 2: 0.11}, "ekf": {0: 0.20, 1: 0.25, 2: 0.22}})
+    cheap = rank({"ekf": {0: 1.0, 1: 1.1, 2: 1.0}, "isam2": {0: 3.0, 1: 3.1, 2: 3.2}})
+    none = rank({})
+    vs = [_verdict(scenario="loop", accuracy={"online": tie, "final": sep}, total_cost=cheap),
+          _verdict(scenario="dense", accuracy={"online": tie, "final": sep}, total_cost=tie),
+          _verdict(scenario="victoria", has_truth=False,
+                   accuracy={"online": none, "final": none}, total_cost=cheap)]
+    assert overview(vs) == [
+        "Lowest online ATE: no estimator leads beyond the seed spread in any of the 2 "
+        "scenarios.",
+        "Lowest final ATE, beyond the seed spread: isam2 in 2 of 2 scenarios (loop, dense).",
+        "Lowest time per step incl. finish(), beyond the seed spread: ekf in 2 of 3 scenarios "
+        "(loop, victoria)."]  # no truth: no accuracy claim for victoria
+    assert overview(vs[:1]) == []  # one scenario: its own sentences say it all

@@ -1,37 +1,69 @@
-"""The robustness report section (slamcmp.reports.robustness)."""
+"""The robustness report section (slamcmp.reports.robustness) on hand-made metrics rows: the
+table is the mean over seeds, the sentences claim only what the seed-by-seed comparison
+supports, and sweeps of non-stress parameters (landmark count) are left to scaling."""
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 
-from slamcmp.reports.robustness import stress_tables
+from slamcmp.reports.robustness import stress_section, stress_tables
+
+MANIFEST = {"config": {"scenarios": [
+    {"name": "clutter-0.5", "sweep_name": "clutter", "sweep_param": "sensor.spurious_rate",
+     "sweep_value": 0.5},
+    {"name": "clutter-2", "sweep_name": "clutter", "sweep_param": "sensor.spurious_rate",
+     "sweep_value": 2.0},
+    {"name": "loop-landmarks-100", "sweep_name": "loop-landmarks",
+     "sweep_param": "landmarks.count", "sweep_value": 100},
+    {"name": "loop-landmarks-200", "sweep_name": "loop-landmarks",
+     "sweep_param": "landmarks.count", "sweep_value": 200},
+]}}
 
 
-def _rows():
+def _rows(ate: dict[tuple[str, str], list[float]]) -> pd.DataFrame:
     rows = []
-    ate = {("ekf", 0.5): [0.10, 0.12], ("ekf", 2.0): [0.50, 0.70],
-           ("isam2-nn", 0.5): [0.08, 0.08], ("isam2-nn", 2.0): [0.09, 0.09]}
-    for (e, lv), vals in ate.items():
+    for (e, scenario), vals in ate.items():
         for seed, v in enumerate(vals):
-            rows.append({"scenario": f"clutter-{lv:g}", "estimator": e, "seed": str(seed),
+            rows.append({"scenario": scenario, "estimator": e, "seed": str(seed),
                          "metric": "ate_trans_rmse_m", "value": v, "unit": "m",
                          "phase": "final"})
-        rows.append({"scenario": f"clutter-{lv:g}", "estimator": e, "seed": "all",
+        rows.append({"scenario": scenario, "estimator": e, "seed": "all",
                      "metric": "ate_trans_rmse_m", "value": 99.0, "unit": "m",
-                     "phase": "final"})
-    rows.append({"scenario": "vanishing", "estimator": "ekf", "seed": "0",
-                 "metric": "ate_trans_rmse_m", "value": 1.0, "unit": "m", "phase": "final"})
+                     "phase": "final"})  # a cross-seed row: not a seed, never averaged
     return pd.DataFrame(rows)
 
 
+SEPARATED = {("ekf", "clutter-0.5"): [0.10, 0.12, 0.11], ("ekf", "clutter-2"): [0.50, 0.70, 0.6],
+             ("isam2-nn", "clutter-0.5"): [0.08, 0.08, 0.085],
+             ("isam2-nn", "clutter-2"): [0.09, 0.091, 0.089],
+             ("ekf", "loop-landmarks-100"): [1.0, 1.0, 1.0],
+             ("ekf", "loop-landmarks-200"): [3.0, 3.0, 3.0]}
+
+
 def test_stress_table_means_and_sentences():
-    (t,) = stress_tables(_rows())
-    assert t.group == "clutter" and t.levels == (0.5, 2.0)
+    (t,) = stress_tables(_rows(SEPARATED), MANIFEST)  # the landmark-count sweep is not stress
+    assert (t.group, t.param, t.levels) == ("clutter", "sensor.spurious_rate", (0.5, 2.0))
     assert t.estimators == ("ekf", "isam2-nn")
-    np.testing.assert_allclose(t.values["ate_trans_rmse_m"], [[0.11, 0.6], [0.08, 0.09]])
+    np.testing.assert_allclose(t.values["ate_trans_rmse_m"], [[0.11, 0.6], [0.0817, 0.09]],
+                               atol=1e-4)
     assert np.isnan(t.values["assoc_precision"]).all()
-    assert t.sentences[0] == ("Under clutter at level 2, isam2-nn has the lowest ATE "
-                              "(0.09 m).")
-    assert "ekf degrades under clutter: ATE 0.11 m at 0.5, 0.6 m at 2 (5.5x)." in t.sentences
-    assert t.sentences[-1].endswith(": isam2-nn.")
+    assert t.sentences == (
+        "Under clutter at 2, isam2-nn has the lowest ATE beyond the seed spread (isam2-nn: "
+        "0.09 m).",
+        "ekf degrades under clutter: mean ATE 0.11 m at 0.5, 0.6 m at 2 (5.5x, beyond the "
+        "seed spread).",  # isam2-nn's 10% rise is beyond the spread, but it holds up
+        "Holding up under clutter (mean ATE within 20% across levels): isam2-nn.")
+    (s,) = stress_section([t])
+    assert s["head"] == ["estimator", "ATE m @ 0.5", "ATE m @ 2"]  # empty metrics left out
+    assert s["rows"][0] == ["ekf", "0.11", "0.6"]
+
+
+def test_no_claim_within_the_seed_spread():
+    noisy = {("ekf", "clutter-0.5"): [0.10, 0.30], ("ekf", "clutter-2"): [0.12, 0.15],
+             ("isam2", "clutter-0.5"): [0.10, 0.11], ("isam2", "clutter-2"): [0.30, 0.05]}
+    (t,) = stress_tables(_rows(noisy), MANIFEST)
+    assert t.sentences[0] == ("Under clutter at 2, ekf has the lowest mean ATE (0.135 m), not "
+                              "beyond the seed spread of isam2.")
+    assert not any("degrades" in s for s in t.sentences)
+    assert stress_tables(_rows(noisy), {"config": {}}) == []  # no sweep: no section
