@@ -70,7 +70,8 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     """``slamcmp dataset plot DIR --out FILE.png``."""
-    from slamcmp.reports.figures import dataset_figure, save_png
+    from slamcmp.reports.dataset_plot import dataset_figure
+    from slamcmp.reports.figures import save_png
 
     s = load_scenario(args.dir)
     path = save_png(dataset_figure(s), args.out)

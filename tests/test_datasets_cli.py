@@ -131,7 +131,7 @@ def test_list_scenarios_shows_every_name_with_its_purpose(capsys):
 def test_dataset_figure_shows_everything_and_legend_hides_nothing():
     import numpy as np
 
-    from slamcmp.reports.figures import dataset_figure
+    from slamcmp.reports.dataset_plot import dataset_figure
 
     s = catalogue.generate("corridor", 1)
     fig = dataset_figure(s)
@@ -160,7 +160,8 @@ def test_dataset_figure_shows_everything_and_legend_hides_nothing():
 def test_plot_on_axes_puts_its_legend_outside():
     import numpy as np
 
-    from slamcmp.reports.figures import new_figure, plot_dataset_on_axes
+    from slamcmp.reports.dataset_plot import plot_dataset_on_axes
+    from slamcmp.reports.figures import new_figure
 
     P = np.column_stack([np.linspace(0, 10, 11), np.zeros(11), np.zeros(11)])
     fig = new_figure()
