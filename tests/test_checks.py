@@ -84,23 +84,15 @@ def test_every_rule_names_a_metric_the_metrics_layer_emits(emitted: set[str]) ->
         assert fnmatch.filter(sorted(emitted), pattern), f"rules.toml: {pattern!r} matches nothing"
 
 
-# Packaged suites whose reference run has not been made yet with the committed command
-# (`slamcmp run SUITE && slamcmp check results/SUITE --rebaseline`); `check` says so.
-NO_BASELINE_YET = {"scaling", "standard"}
-
-
-def test_the_suites_without_a_baseline_are_exactly_the_listed_ones(
-    capsys: pytest.CaptureFixture[str],
-) -> None:
+def test_every_packaged_suite_has_a_baseline_and_a_user_suite_is_told_how_to_make_one() -> None:
     missing = {s for s in config.suite_names() if not packaged_path(s).is_file()}
-    assert missing == NO_BASELINE_YET
-    for suite in sorted(missing):
-        with pytest.raises(UsageError, match=f"no baseline for suite '{suite}': make one from a "
-                                             "reference run with `slamcmp check DIR --rebaseline"):
-            checks.find_baseline(suite, None)
+    assert missing == set()
+    with pytest.raises(UsageError, match="no baseline for suite 'my-suite': make one from a "
+                                         "reference run with `slamcmp check DIR --rebaseline"):
+        checks.find_baseline("my-suite", None)
 
 
-@pytest.mark.parametrize("suite", sorted(set(config.suite_names()) - NO_BASELINE_YET))
+@pytest.mark.parametrize("suite", sorted(config.suite_names()))
 def test_every_packaged_suite_has_a_baseline_whose_rows_load(
     suite: str, emitted: set[str]
 ) -> None:
