@@ -103,6 +103,13 @@ def suite_alpha(manifest: dict[str, Any], where: Path) -> float:
     return float(a)
 
 
+def natural_key(name: str) -> tuple[tuple[int, float, str], ...]:
+    """Sort key that orders the numbers inside names by value: loop-landmarks-25 before
+    loop-landmarks-100, clutter-0.5 before clutter-2."""
+    parts = re.split(r"(\d+(?:\.\d+)?)", name)
+    return tuple((1, float(p), "") if i % 2 else (0, 0.0, p) for i, p in enumerate(parts))
+
+
 def estimator_order(manifest: dict[str, Any], names: Iterable[str]) -> list[str]:
     """Estimators in the suite's order, then any others sorted."""
     listed: list[str] = []
@@ -225,7 +232,7 @@ class RunData:
         for tr in self.trials:
             by_scen.setdefault(tr.scenario, {})[(tr.estimator, tr.seed)] = tr
         out = []
-        for i, name in enumerate(sorted(by_scen)):
+        for i, name in enumerate(sorted(by_scen, key=natural_key)):
             trials = by_scen[name]
             ests = estimator_order(self.manifest, {e for e, _ in trials})
             seeds = sorted({s for _, s in trials})

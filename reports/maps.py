@@ -178,7 +178,9 @@ def _generic_map_legend(fig: Any, truth: bool, landmarks: bool, closures: bool) 
     if landmarks:
         h.append(Line2D([], [], color=F.TRUTH_COLOUR, marker="x", ls="none",
                         label="true landmarks"))
-    h.append(Line2D([], [], color="#555555", lw=1.2,
+    from matplotlib import colormaps
+
+    h.append(Line2D([], [], color=colormaps[F.ERROR_CMAP](0.55), lw=2.0,
                     label="estimated trajectory (colour: error)"))
     h.append(Line2D([], [], color="#555555", marker="o", ms=4, ls="none",
                     label="estimated landmarks"))

@@ -12,7 +12,7 @@ import numpy as np
 from slamcmp.reports import figures as F
 from slamcmp.reports.data import STRESS_PARAMS, RunData, estimator_order, sweeps
 from slamcmp.reports.layout import FigureSink
-from slamcmp.reports.text import fmt, slug
+from slamcmp.reports.text import DASH, fmt, slug
 
 
 def scaling_fit(x: np.ndarray, t: np.ndarray) -> tuple[float, float]:
@@ -38,6 +38,7 @@ def scaling(data: RunData, sink: FigureSink) -> list[dict[str, Any]]:
         fig = F.new_figure(10.0, 4.2)
         ax_step, ax_total = fig.subplots(1, 2, sharex=True)
         rows = []
+        offline: list[str] = []  # no online estimate: step() only stores, finish() works
         ests = estimator_order(data.manifest, {t.estimator for t in data.trials
                                                if t.scenario in values.values()})
         for e in ests:
@@ -51,9 +52,14 @@ def scaling(data: RunData, sink: FigureSink) -> list[dict[str, Any]]:
                 t_total.append(float(np.median([
                     (np.nansum(r.step_time_s) + r.finish_time_s) / r.step_time_s.size
                     for r in T])) if T else math.nan)
-            row = {"estimator": e}
-            for ax, t, key in ((ax_step, np.array(t_step), "exponent"),
-                               (ax_total, np.array(t_total), "exponent_total")):
+            row = {"estimator": e, "exponent": DASH}
+            online = any(tr.ok and tr.run.has_online for tr in data.trials
+                         if tr.scenario in values.values() and tr.estimator == e)
+            if not online:
+                offline.append(e)
+            panels = (((ax_step, np.array(t_step), "exponent"),) if online else ()) + (
+                (ax_total, np.array(t_total), "exponent_total"),)
+            for ax, t, key in panels:
                 b, a = scaling_fit(xs, t)
                 F.plot_scaling_on_axes(ax, xs, t, F.estimator_colour(e), e, exponent=b,
                                        prefactor=a)
@@ -70,9 +76,11 @@ def scaling(data: RunData, sink: FigureSink) -> list[dict[str, Any]]:
         f = sink.save(fig, f"scaling_{slug(base + '_' + param)}.png",
                       f"Scaling with {what}",
                       f"Left: median per-step time over all steps and seeds of scenarios "
-                      f"derived from {base!s}, against {param}. Right: the whole cost "
-                      "(every step() and the final solve in finish()) divided by the steps, "
-                      "median over seeds: batch pays at the end. Dashed: least-squares "
-                      "power law t = a n^b.")
+                      f"derived from {base!s}, against {param}, for the estimators with an "
+                      "online estimate" + (f" ({', '.join(offline)}: none, its step() only "
+                                           "stores the data)" if offline else "")
+                      + ". Right: the whole cost (every step() and the final solve in "
+                      "finish()) divided by the steps, median over seeds. Dashed: "
+                      "least-squares power law t = a n^b.")
         out.append({"base": base, "param": param, "figure": f, "rows": rows})
     return out

@@ -341,8 +341,9 @@ def overview(vs: list[ScenarioVerdict]) -> list[str]:
         tested = 0
         for v in vs:
             r = v.total_cost if key == "cost" else v.accuracy.get(key)
-            if r is None or r.best is None or (key != "cost" and not v.has_truth):
-                continue
+            if r is None or r.best is None or r.n_seeds < 2 or (key != "cost" and
+                                                                 not v.has_truth):
+                continue  # nothing to compare across seeds
             tested += 1
             for e in r.marked:
                 lead.setdefault(e, []).append(v.scenario)
@@ -350,7 +351,8 @@ def overview(vs: list[ScenarioVerdict]) -> list[str]:
             continue
         if not lead:
             out.append(f"{what[0].upper() + what[1:]}: no estimator leads beyond the seed "
-                       f"spread in any of the {tested} scenarios.")
+                       "spread in " + ("the one scenario with two or more seeds." if tested == 1
+                                       else f"any of the {tested} scenarios."))
             continue
         out.append(f"{what[0].upper() + what[1:]}, beyond the seed spread: " + "; ".join(
             f"{e} in {len(s)} of {tested} scenarios ({', '.join(s)})"

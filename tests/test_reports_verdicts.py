@@ -149,3 +149,16 @@ def test_overview_counts_the_scenarios_each_estimator_leads():
         "Lowest time per step incl. finish(), beyond the seed spread: ekf in 2 of 3 scenarios "
         "(loop, victoria)."]  # no truth: no accuracy claim for victoria
     assert overview(vs[:1]) == []  # one scenario: its own sentences say it all
+    one = rank({"isam2": {0: 0.1}, "ekf": {0: 0.2}})  # recorded data: one run each
+    assert overview([_verdict(scenario=s, n_seeds=1, accuracy={"online": one, "final": one},
+                              total_cost=one) for s in ("mrclam", "victoria")]) == []
+
+
+def test_scenarios_of_a_sweep_are_in_the_order_of_their_values():
+    from slamcmp.reports.data import natural_key
+
+    names = ["loop-landmarks-100", "loop-landmarks-25", "loop", "clutter-2", "clutter-0.5",
+             "circle", "loop-landmarks-400"]
+    assert sorted(names, key=natural_key) == [
+        "circle", "clutter-0.5", "clutter-2", "loop", "loop-landmarks-25",
+        "loop-landmarks-100", "loop-landmarks-400"]
