@@ -129,8 +129,9 @@ def _cross(m: pd.DataFrame, scenario: str, e: str, phase: str, metric: str) -> f
 def test_report_path_and_every_image_exists_and_decodes(report: Path, soup, run_dir: Path):
     assert report == run_dir / "report" / "index.html"
     imgs = [i["src"] for i in soup.find_all("img")]
-    # per scenario: map, errors, NEES, summary, time, consistency study (no closure in 60 steps)
-    assert len(imgs) == 12
+    # per scenario: map, errors, NEES, summary, time, consistency study; the loop closes once
+    # (the closure figure), the 50 steps of circle do not
+    assert len(imgs) == 13
     for src in imgs:
         assert "/" not in src and not src.startswith("http")
         with Image.open(report.parent / src) as im:
@@ -201,7 +202,7 @@ def test_headline_cells_are_the_metrics_csv_values(soup, metrics: pd.DataFrame):
         tot = select(metrics, scenario=scenario, estimator=e, metric="time_total_s",
                      phase="final")
         tot = tot[tot["seed"].astype(str) != "all"]["value"].astype(float)
-        n = {"loop": 60, "circle": 50}[scenario]
+        n = {"loop": LOOP_STEPS, "circle": 50}[scenario]
         assert r[_col(head, "per step incl. finish()")].split()[0] == fmt(1e3 * tot.mean() / n)
         cell = r[_col(head, "ANEES (pose)")]
         mean = _cross(metrics, scenario, e, ph, "anees_pose_mean")
