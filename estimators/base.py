@@ -288,6 +288,16 @@ class _Collector:
         )
 
 
+def given_map(info: ScenarioInfo, who: str) -> tuple[IntArray, FloatArray, dict[int, int]]:
+    """The landmark map a localization scenario gives the robot: ids (M,) int64, positions
+    (M, 2) [m] and id -> row; EstimatorError naming estimator ``who`` when there is none."""
+    if info.known_map is None or info.known_map.ids.size == 0:
+        raise EstimatorError(f"{who}: scenario {info.name!r} gives no landmark map")
+    ids = np.asarray(info.known_map.ids, dtype=np.int64)
+    return (ids, np.asarray(info.known_map.positions, dtype=np.float64),
+            {int(k): j for j, k in enumerate(ids)})
+
+
 def run_estimator(
     estimator: Any,
     scenario: Scenario,

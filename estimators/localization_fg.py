@@ -26,7 +26,7 @@ from gtsam.symbol_shorthand import X
 
 from slamcmp import EstimatorError
 from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
-from slamcmp.estimators.base import Estimate, StepEstimate
+from slamcmp.estimators.base import Estimate, StepEstimate, given_map
 from slamcmp.estimators.gtsam_graph import (
     check_covariance,
     describe_gtsam_error,
@@ -79,11 +79,7 @@ class FactorGraphLocalization:
         self.config = config or FGLocConfig()
 
     def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
-        if info.known_map is None or info.known_map.ids.size == 0:
-            raise EstimatorError(f"fg-loc: scenario {info.name!r} gives no landmark map")
-        self._ids = np.asarray(info.known_map.ids, dtype=np.int64)
-        self._map = np.asarray(info.known_map.positions, dtype=np.float64)
-        self._index = {int(i): j for j, i in enumerate(self._ids)}
+        self._ids, self._map, self._index = given_map(info, "fg-loc")
         self._R = np.asarray(info.sensor.R, dtype=np.float64)
         p = gtsam.ISAM2Params()
         p.setRelinearizeThreshold(float(self.config.relinearize_threshold))

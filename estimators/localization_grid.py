@@ -41,7 +41,7 @@ import scipy.fft as sfft
 from slamcmp import EstimatorError
 from slamcmp.datasets.localization import map_extent, uniform_prior_box
 from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
-from slamcmp.estimators.base import Estimate, StepEstimate
+from slamcmp.estimators.base import Estimate, StepEstimate, given_map
 from slamcmp.estimators.registry import register
 from slamcmp.geometry import wrap_angle
 from slamcmp.validate import enforce, option
@@ -149,11 +149,7 @@ class GridLocalization:
 
     def reset(self, info: ScenarioInfo, rng: np.random.Generator) -> None:
         cfg = self.config
-        if info.known_map is None or info.known_map.ids.size == 0:
-            raise EstimatorError(f"grid-loc: scenario {info.name!r} gives no landmark map")
-        self._ids = np.asarray(info.known_map.ids, dtype=np.int64)
-        self._map = np.asarray(info.known_map.positions, dtype=np.float64)
-        self._index = {int(i): j for j, i in enumerate(self._ids)}
+        self._ids, self._map, self._index = given_map(info, "grid-loc")
         box = map_extent(self._map, cfg.margin_m)
         ubox = uniform_prior_box(info.prior_mean, info.prior_cov)
         if ubox is not None:

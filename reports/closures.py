@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from slamcmp.metrics.loop_closure import window_means
 from slamcmp.reports import figures as F
 from slamcmp.reports.data import Figure, RunData, Scenario, col, has
 from slamcmp.reports.layout import FigureSink
@@ -59,24 +60,21 @@ class Windows:
         return float(np.median(d)) if d.size else float("nan")
 
 
-def _mean(v: np.ndarray) -> float:
-    v = v[np.isfinite(v)]
-    return float(v.mean()) if v.size else float("nan")
-
-
 def closure_windows(steps: np.ndarray, err: np.ndarray, trace: np.ndarray,
                     closures: np.ndarray, window: int) -> Windows:
-    """Window means as :func:`slamcmp.metrics.loop_closure.closure_table` takes them:
-    before = steps max(1, c-w) .. c-1, after = c .. min(N, c+w-1), N the last step.
-    steps (K,) step numbers of the rows of err / trace (K,)."""
+    """Window means as the metric takes them (:func:`slamcmp.metrics.loop_closure.window_means`,
+    N the last step); steps (K,) step numbers of the rows of err / trace (K,)."""
     steps = np.asarray(steps, int)
     n = int(steps.max(initial=0))
-    out = []
-    for c in np.asarray(closures, int):
-        b = (steps >= max(1, c - window)) & (steps <= c - 1)
-        a = (steps >= c) & (steps <= min(n, c + window - 1))
-        out.append((_mean(err[b]), _mean(err[a]), _mean(trace[b]), _mean(trace[a])))
-    arr = np.array(out, float).reshape(-1, 4)
+
+    def by_step(v: np.ndarray) -> np.ndarray:
+        out = np.full(n + 1, np.nan)
+        out[steps] = v
+        return out
+
+    e, t = by_step(err), by_step(trace)
+    arr = np.array([window_means(e, int(c), window) + window_means(t, int(c), window)
+                    for c in np.asarray(closures, int)], float).reshape(-1, 4)
     return Windows(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3])
 
 

@@ -147,6 +147,21 @@ def _has_truth(tr: store.TrialRecord) -> bool:
     return bool(tr.meta.get("has_ground_truth", tr.truth.poses is not None))
 
 
+def per_seed_index(m: pd.DataFrame) -> dict[tuple[str, str, str, str], dict[int, float]]:
+    """metrics.csv's per-seed rows (seed a number) as (scenario, estimator, phase, metric) ->
+    {seed: value} (NaN where the value is not a number)."""
+    seeds = m["seed"].astype(str)
+    per = m[seeds.str.fullmatch(r"\d+")]
+    vals = pd.to_numeric(per["value"], errors="coerce").to_numpy(float)
+    out: dict[tuple[str, str, str, str], dict[int, float]] = {}
+    for key, s, v in zip(zip(per["scenario"].astype(str), per["estimator"].astype(str),
+                             per["phase"].astype(str), per["metric"].astype(str),
+                             strict=True),
+                         per["seed"].astype(str), vals, strict=True):
+        out.setdefault(key, {})[int(s)] = float(v)
+    return out
+
+
 class RunData:
     """Everything the report reads from one run directory (see the module docstring)."""
 
@@ -155,7 +170,6 @@ class RunData:
         self.manifest = store.load_manifest(self.run_dir)
         self.alpha = suite_alpha(self.manifest, self.run_dir / "manifest.json")
         # the level of the seed-by-seed intervals of the verdicts and headline marks
-        self.confidence = 1.0 - self.alpha
         try:
             self.metrics = store.load_metrics(self.run_dir)
         except InputError:
@@ -168,7 +182,7 @@ class RunData:
         self.kinds = {tr.estimator: str(tr.meta.get("estimator_kind", tr.estimator))
                       for tr in self.trials}
         self._cross = self._cross_seed_index(self.metrics)
-        self._per_seed = self._per_seed_index(self.metrics)
+        self._per_seed = per_seed_index(self.metrics)
         self._steps: dict[str, pd.DataFrame | None] = {}
         self._curves: dict[tuple[str, ...], ANEESCurve | None] = {}
 
@@ -179,19 +193,6 @@ class RunData:
         keys = zip(agg["scenario"].astype(str), agg["estimator"].astype(str),
                    agg["phase"].astype(str), agg["metric"].astype(str), strict=True)
         return dict(zip(keys, vals, strict=True))
-
-    @staticmethod
-    def _per_seed_index(m: pd.DataFrame) -> dict[tuple[str, str, str, str], dict[int, float]]:
-        seeds = m["seed"].astype(str)
-        per = m[seeds.str.fullmatch(r"\d+")]
-        vals = pd.to_numeric(per["value"], errors="coerce").to_numpy(float)
-        out: dict[tuple[str, str, str, str], dict[int, float]] = {}
-        for key, s, v in zip(zip(per["scenario"].astype(str), per["estimator"].astype(str),
-                                 per["phase"].astype(str), per["metric"].astype(str),
-                                 strict=True),
-                             per["seed"].astype(str), vals, strict=True):
-            out.setdefault(key, {})[int(s)] = float(v)
-        return out
 
     def seed_values(self, scenario: str, e: str, phase: str, metric: str) -> dict[int, float]:
         """metrics.csv's per-seed values of (scenario, e, phase, metric): seed -> value
@@ -213,6 +214,11 @@ class RunData:
         """Steps of each seed's trial of ``e`` (the length of its step-time record)."""
         return {s: int(tr.meta.get("n_steps", len(tr.run.step_time_s)))
                 for (ee, s), tr in sc.trials.items() if ee == e}
+
+    @property
+    def confidence(self) -> float:
+        """The level of the seed-by-seed intervals of the verdicts and headline marks."""
+        return 1.0 - self.alpha
 
     def is_oracle(self, e: str) -> bool:
         return e in self.oracles

@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from slamcmp.reports.data import STRESS_PARAMS as STRESS
-from slamcmp.reports.data import sweeps
+from slamcmp.reports.data import per_seed_index, sweeps
 from slamcmp.reports.stats import CONFIDENCE, paired, rank
 from slamcmp.reports.text import fmt
 
@@ -50,15 +50,6 @@ class StressTable:
     estimators: tuple[str, ...]
     values: dict[str, np.ndarray]
     sentences: tuple[str, ...]
-
-
-def _per_seed(m: pd.DataFrame, scenario: str, e: str, metric: str, phase: str
-              ) -> dict[int, float]:
-    rows = m[(m["scenario"] == scenario) & (m["estimator"] == e) & (m["metric"] == metric)
-             & (m["phase"] == phase)]
-    return {int(s): float(v) for s, v in zip(rows["seed"], pd.to_numeric(rows["value"],
-                                                                        errors="coerce"),
-                                             strict=True)}
 
 
 def _sentences(what: str, levels: tuple[float, ...], ests: tuple[str, ...],
@@ -98,23 +89,22 @@ def stress_tables(metrics: pd.DataFrame, manifest: dict[str, Any],
     (a run's metrics.csv)."""
     if metrics.empty or "seed" not in metrics:
         return []
-    m = metrics[metrics["seed"].astype(str).str.fullmatch(r"\d+")]
+    per_seed = per_seed_index(metrics)
     out = []
     for (group, param), by_level in sorted(sweeps(manifest).items()):
         if param not in STRESS or len(by_level) < 2:
             continue
         levels = tuple(sorted(by_level))
-        sub = m[m["scenario"].isin(list(by_level.values()))]
-        if sub.empty:
+        ests = tuple(sorted({e for sc, e, _, _ in per_seed if sc in by_level.values()}))
+        if not ests:
             continue
-        ests = tuple(sorted(sub["estimator"].astype(str).unique()))
         values = {}
         seeds: dict[tuple[str, float], dict[int, float]] = {}
         for metric, phase, _ in COLUMNS:
             v = np.full((len(ests), len(levels)), np.nan)
             for i, e in enumerate(ests):
                 for j, lv in enumerate(levels):
-                    d = _per_seed(sub, by_level[lv], e, metric, phase)
+                    d = per_seed.get((by_level[lv], e, phase, metric), {})
                     fin = [x for x in d.values() if math.isfinite(x)]
                     v[i, j] = float(np.mean(fin)) if fin else math.nan
                     if metric == ATE:

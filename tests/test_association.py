@@ -9,6 +9,7 @@ import itertools
 
 import numpy as np
 import pytest
+from oracles.clutter import assert_clutter_associations
 from scipy.stats import chi2
 
 from slamcmp import geometry as geo
@@ -178,19 +179,11 @@ def test_ekf_without_ids_under_clutter(method):
     from slamcmp.datasets.catalogue import generate
     from slamcmp.estimators.base import run_estimator
     from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
-    from slamcmp.metrics import trajectory as traj
 
     sc = generate("loop", 1, overrides={"steps": 250, "sensor.spurious_rate": 1.0})
     run = run_estimator(EKFSLAM(EKFConfig(association=method)), sc, name="ekf")
     assert run.ok
-    ids = sc.observations.landmark_id
-    s = traj.association_scores(run.final_associations, ids)
-    real = ids >= 0  # precision over the real landmarks' observations: each clutter detection
-    # far from every landmark starts a landmark of its own (the new-landmark rule), which
-    # costs overall precision (~0.87 here), not the association of real observations
-    r = traj.association_scores(run.final_associations[real], ids[real])
-    assert r.precision >= 0.98 and s.recall >= 0.95
-    assert s.precision < r.precision
+    assert_clutter_associations(run, sc)
     if method == "jcbb":
         assert run.final.counters["jcbb_truncated"] == 0
         assert run.final.counters["jcbb_nodes"] >= 250

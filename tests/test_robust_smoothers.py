@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from oracles.clutter import assert_clutter_associations
 
 from slamcmp.datasets.recipe import recipe_from_dict
 from slamcmp.datasets.simulate import simulate
@@ -86,14 +87,7 @@ def test_smoothers_without_ids_under_clutter(name):
     assert (sc.observations.landmark_id == -1).sum() > 150
     run = run_estimator(make(name), sc, name=name)
     assert run.ok
-    ids = sc.observations.landmark_id
-    s = traj.association_scores(run.final_associations, ids)
-    real = ids >= 0  # precision over the real landmarks' observations: each clutter detection
-    # far from every landmark starts a landmark of its own (the new-landmark rule), which
-    # costs overall precision (~0.87 here), not the association of real observations
-    r = traj.association_scores(run.final_associations[real], ids[real])
-    assert r.precision >= 0.98 and s.recall >= 0.95
-    assert s.precision < r.precision
+    assert_clutter_associations(run, sc)
     assert traj.ate(run.final.poses, sc.poses_true).trans.rmse < 0.3
 
 

@@ -57,6 +57,14 @@ def _mean(v: np.ndarray) -> float:
     return float(v.mean()) if v.size else float("nan")
 
 
+def window_means(v: np.ndarray, c: int, window: int) -> tuple[float, float]:
+    """Means of the finite values of v (N+1,), indexed by step, over the window before a
+    closure at step c (steps c-w .. c-1) and the window from it (c .. c+w-1), clipped to
+    1..N (module docstring); NaN for a window with no finite value."""
+    n = len(v) - 1
+    return (_mean(v[max(1, c - window):c]), _mean(v[c:min(n, c + window - 1) + 1]))
+
+
 def closure_table(scenario: Scenario, run: EstimatorRun, window: int = 10) -> pd.DataFrame:
     """One row per ground-truth closure event, columns ``CLOSURE_COLUMNS`` (see module doc).
 
@@ -83,10 +91,9 @@ def closure_table(scenario: Scenario, run: EstimatorRun, window: int = 10) -> pd
         c = int(ev.step)
         if not 1 <= c <= n:
             raise InputError(f"closure event step {c} outside the scenario's steps 1..{n}")
-        b = slice(max(1, c - window), c)
-        a = slice(c, min(n, c + window - 1) + 1)
-        eb, ea = _mean(err[b]), _mean(err[a])
-        nb, na = _mean(nees[b]), _mean(nees[a])
+        eb, ea = window_means(err, c, window)
+        nb, na = window_means(nees, c, window)
+        tb, ta = window_means(trace, c, window)
         corr_m = corr_r = float("nan")
         if run.has_online and np.isfinite(est[c - 1]).all() and np.isfinite(est[c]).all():
             J = between(compose(est[c - 1], scenario.odometry[c - 1]), est[c])
@@ -101,8 +108,8 @@ def closure_table(scenario: Scenario, run: EstimatorRun, window: int = 10) -> pd
                 "err_before_m": eb,
                 "err_after_m": ea,
                 "err_drop_ratio": 1.0 - ea / eb if eb > 0 else float("nan"),
-                "trace_before_m2": _mean(trace[b]),
-                "trace_after_m2": _mean(trace[a]),
+                "trace_before_m2": tb,
+                "trace_after_m2": ta,
                 "nees_before": nb,
                 "nees_after": na,
                 "nees_jump": na - nb,
