@@ -159,13 +159,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _add_report(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="(re)build DIR/report/index.html from a run directory")
     p.add_argument("dir", type=Path)
+    p.add_argument("--jobs", type=int, default=None, metavar="J",
+                   help="processes that write the figures (default: one per CPU; 1: this "
+                        "process only); the report's bytes do not depend on it")
     p.set_defaults(func=_cmd_report)
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
     from slamcmp.reports.html import build_report
 
-    print(f"report: {build_report(args.dir)}")
+    print(f"report: {build_report(args.dir, jobs=args.jobs)}")
     return 0
 
 

@@ -182,14 +182,23 @@ class EKFLocalization:
         return [(i, self._nearest(z[i])) for i in range(z.shape[0])]
 
     def _nearest(self, z: FloatArray) -> int:
-        """The map index of the landmark nearest to observation z by Mahalanobis distance."""
-        best, best_d2 = -1, np.inf
-        for j in range(self._map.shape[0]):
-            H, v = self._measurement(j, z)
-            d2 = float(v @ np.linalg.solve(H @ self._P @ H.T + self._R, v))
-            if d2 < best_d2:
-                best, best_d2 = j, d2
-        return best
+        """The map index of the landmark nearest to observation z by Mahalanobis distance
+        v^T S^-1 v, S = H P H^T + R (the first of equals), over the whole map at once: the
+        H and v of :meth:`_measurement` per landmark, S^-1 v by the 2 x 2 inverse."""
+        x = self._x
+        dx = self._map[:, 0] - x[0]
+        dy = self._map[:, 1] - x[1]
+        q = dx * dx + dy * dy
+        r = np.sqrt(q)
+        H = np.zeros((dx.size, 2, 3))
+        H[:, 0, 0], H[:, 0, 1] = -dx / r, -dy / r
+        H[:, 1, 0], H[:, 1, 1], H[:, 1, 2] = dy / q, -dx / q, -1.0
+        v0 = z[0] - r
+        v1 = np.asarray(geo.wrap_angle(z[1] - (np.arctan2(dy, dx) - x[2])))
+        S = H @ self._P @ H.transpose(0, 2, 1) + self._R
+        a, b, d = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+        d2 = (d * v0 * v0 - 2.0 * b * v0 * v1 + a * v1 * v1) / (a * d - b * b)
+        return int(np.argmin(d2))
 
     def _update(self, H: FloatArray, v: FloatArray, R: FloatArray) -> float:
         """Step 5: K = P H^T S^-1; x += K v; P = (I - K H) P (I - K H)^T + K R K^T."""

@@ -13,7 +13,12 @@ Per step, on arrays of N particles (no Python loop over particles):
                 leaves a thin curve of poses per landmark, which a few thousand particles
                 spread over the map would almost all miss at the sensor's own precision
                 (the filter then collapses onto the few that hit); the log weights are
-                normalised with log-sum-exp.
+                normalised with log-sum-exp. Negative information (``negative_info``): each
+                map landmark inside the sensor's range and field of view from a particle
+                that no observation explains (by id, or matched below the cap) adds
+                log max(1 - detection_prob, ``miss_prob``). Without it, a regular layout
+                with ids hidden fits a pose shifted by one lattice spacing as well as the
+                true one (nothing is said of the landmarks it expects and does not see).
 3. resampling   when the effective sample size 1 / sum w_i^2 drops below ``resample_ess`` N
                 or, augmented, when w_fast < w_slow (there is something to inject):
                 low-variance (systematic) resampling, then roughening (Gordon et al. 1993:
@@ -27,9 +32,12 @@ Per step, on arrays of N particles (no Python loop over particles):
      too at its first observed step, the proposal divided out of the weights. The average
      likelihood is taken per observation (the m-th root of sum_i w_i p(z | x_i) for m
      observations), so that a step with more landmarks in view does not look like a better
-     fit; w_slow and w_fast start at the first step's average, not at 0 (from 0, w_slow
-     would need about 1 / alpha_slow = 1000 steps to reach it, and nothing would be injected
-     before).
+     fit; w_slow and w_fast start at 0 and are read bias-corrected (divided by
+     1 - (1 - alpha)^t after t updates, the exponentially weighted mean of the averages so
+     far), so that neither stays near its start for ~1 / alpha steps. The average is taken
+     over the belief's particles only: those injected at the last resampling are a proposal,
+     and counting them would lower the average by the injected share and so keep the
+     injection going by itself.
    * KLD-sampling (Fox 2003): new particles are drawn until their count n reaches
      (k - 1) / (2 eps) (1 - 2 / (9 (k - 1)) + sqrt(2 / (9 (k - 1))) z)^3 for the k bins
      (kld_bin_m x kld_bin_m x kld_bin_deg) they occupy, z the upper 1 - delta quantile of the
@@ -38,7 +46,9 @@ Per step, on arrays of N particles (no Python loop over particles):
 Estimate: particles are binned (cluster_bin_m, cluster_bin_deg); the connected groups of
 occupied bins (heading wraps) are the hypotheses, those holding at least ``hypothesis_weight``
 of the weight are counted; the estimate is the weighted mean (circular for heading) of the
-heaviest group and its covariance the weighted sample covariance of that group.
+heaviest group and its covariance the weighted sample covariance of that group, both over
+the belief's particles (those injected at this step's resampling are left out: they are a
+proposal, weighted only at the next step).
 
 Randomness: only the generator given to :meth:`reset`.
 """
@@ -54,7 +64,7 @@ from scipy.special import logsumexp
 
 from slamcmp import EstimatorError
 from slamcmp.datasets.localization import map_extent, uniform_prior_box
-from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
+from slamcmp.datasets.types import FloatArray, ScenarioInfo, SensorSpec, Step
 from slamcmp.estimators.base import Estimate, StepEstimate, given_map
 from slamcmp.estimators.registry import register
 from slamcmp.geometry import wrap_angle
@@ -123,23 +133,57 @@ def range_bearing_loglik(x: FloatArray, lm: FloatArray, z: FloatArray, var: Floa
     return -0.5 * ((r - z[None, :, 0]) ** 2 / var[0] + b * b / var[1])
 
 
+def landmark_geometry(x: FloatArray, lm: FloatArray, bearings: bool = True
+                      ) -> tuple[FloatArray, FloatArray | None]:
+    """Range (N, M) and wrapped bearing (N, M; None unless ``bearings``) of the landmarks lm
+    (M, 2) from particles x (N, 3)."""
+    dx = lm[None, :, 0] - x[:, 0, None]
+    dy = lm[None, :, 1] - x[:, 1, None]
+    r = np.hypot(dx, dy)
+    if not bearings:
+        return r, None
+    return r, np.asarray(wrap_angle(np.arctan2(dy, dx) - x[:, 2, None]))
+
+
 def best_match_loglik(x: FloatArray, lm: FloatArray, z: FloatArray, var: FloatArray,
-                      d2_max: float) -> FloatArray:
+                      d2_max: float, hits: np.ndarray | None = None,
+                      geometry: tuple[FloatArray, FloatArray] | None = None) -> FloatArray:
     """Observations without an id: for each particle and observation the best-matching map
     landmark, log N(z; h(x_i, l_j*), R) without the constant, the squared Mahalanobis distance
     capped at ``d2_max`` (an observation no landmark explains costs the same anywhere: clutter,
     or a particle far from the truth). x (N, 3), lm (M, 2), z (m, 2) -> (N, m). One pass per
-    observation over (N, M) arrays of range and bearing computed once."""
-    dx = lm[None, :, 0] - x[:, 0, None]
-    dy = lm[None, :, 1] - x[:, 1, None]
-    r = np.hypot(dx, dy)
-    phi = np.arctan2(dy, dx) - x[:, 2, None]
+    observation over (N, M) arrays of range and bearing computed once. ``hits`` (N,), when
+    given, is incremented per particle by the observations matched below the cap;
+    ``geometry``: :func:`landmark_geometry` of x and lm when already computed."""
+    if geometry is None or geometry[1] is None:
+        geometry = landmark_geometry(x, lm)
+    r, phi = geometry
     out = np.empty((x.shape[0], z.shape[0]))
     for i in range(z.shape[0]):
-        b = np.asarray(wrap_angle(phi - z[i, 1]))
+        # |wrap(phi - z_b)| without a floating mod: both lie in (-pi, pi], so the difference
+        # is inside (-2 pi, 2 pi) and its wrapped size is min(|d|, 2 pi - |d|)
+        b = np.abs(phi - z[i, 1])
+        np.minimum(b, 2.0 * math.pi - b, out=b)
         d2 = (r - z[i, 0]) ** 2 / var[0] + b * b / var[1]
-        out[:, i] = -0.5 * np.minimum(d2.min(axis=1), d2_max)
+        best = d2.min(axis=1)
+        out[:, i] = -0.5 * np.minimum(best, d2_max)
+        if hits is not None:
+            hits += best < d2_max
     return out
+
+
+def in_view_counts(x: FloatArray, lm: FloatArray, sensor: SensorSpec,
+                   geometry: tuple[FloatArray, FloatArray] | None = None) -> np.ndarray:
+    """How many landmarks of lm (M, 2) lie in the sensor's range interval and field of view
+    from each particle of x (N, 3): (N,). ``geometry`` as for :func:`best_match_loglik`."""
+    limited = sensor.fov < 2.0 * math.pi
+    if geometry is None or (limited and geometry[1] is None):
+        geometry = landmark_geometry(x, lm, bearings=limited)
+    r, b = geometry
+    ok = (r >= sensor.min_range) & (r <= sensor.max_range)
+    if limited:
+        ok &= np.abs(b) <= 0.5 * sensor.fov
+    return ok.sum(axis=1)
 
 
 # --------------------------------------------------------------------------------------------
@@ -152,7 +196,9 @@ class MCLConfig:
     "known" (ids only; -1 ignored as clutter) or "best" (every observation matched, ids
     unused); match_d2: the cap of the squared Mahalanobis distance of a match;
     match_sigma_range [m] and match_sigma_bearing_deg [deg]: the least sensor noise a match
-    assumes (module docstring); inject: where new particles come from ("observation" |
+    assumes (module docstring); negative_info: weigh the landmarks a particle should see
+    but no observation explains, each by the miss probability max(1 - detection_prob,
+    miss_prob) (module docstring); inject: where new particles come from ("observation" |
     "uniform", module docstring); resample_ess:
     resample when ESS < this fraction of N; roughening: K of the
     post-resampling jitter (0 = none); augmented: random-particle injection with alpha_slow
@@ -165,6 +211,8 @@ class MCLConfig:
     match_d2: float = option(16.0, gt=0.0)
     match_sigma_range: float = option(0.5, ge=0.0)
     match_sigma_bearing_deg: float = option(10.0, ge=0.0)
+    negative_info: bool = True
+    miss_prob: float = option(0.05, gt=0.0, lt=1.0)
     inject: str = option("observation", choices=("observation", "uniform"))
     resample_ess: float = option(0.5, gt=0.0, le=1.0)
     roughening: float = option(0.2, ge=0.0)
@@ -220,6 +268,8 @@ class MCLocalization:
         self._var_match = np.maximum(self._var, [cfg.match_sigma_range**2,
                                                  math.radians(cfg.match_sigma_bearing_deg)**2])
         self._ubox = ubox
+        self._sensor = info.sensor
+        self._log_miss = math.log(max(1.0 - info.sensor.detection_prob, cfg.miss_prob))
         self._fresh = ubox is not None and cfg.inject == "observation"
         self._last_obs: tuple[FloatArray, np.ndarray] | None = None
         if ubox is not None:
@@ -231,7 +281,10 @@ class MCLocalization:
             self.x = np.asarray(info.prior_mean) + rng.standard_normal((n, 3)) @ L.T
             self.x[:, 2] = wrap_angle(self.x[:, 2])
         self.logw = np.full(self.x.shape[0], -math.log(self.x.shape[0]))
+        self._injected = np.zeros(self.x.shape[0], dtype=bool)
         self.w_slow = self.w_fast = 0.0
+        self._w_raw = [0.0, 0.0]  # w_slow and w_fast before their bias correction
+        self._w_updates = 0
         self._k = 0
         self.counters = dict.fromkeys(("resamples", "injected", "particle_steps"), 0.0)
         pose, cov, nh = self.estimate()
@@ -251,13 +304,13 @@ class MCLocalization:
         Q = np.asarray(step.odometry_cov, dtype=np.float64)
         self.x = sample_motion(self.x, np.asarray(step.odometry, np.float64), Q, self.rng)
         assoc = self.weigh(step)
+        self.counters["particle_steps"] += self.x.shape[0]
         w = np.exp(self.logw)
         # augmented MCL resamples whenever it would inject (Table 8.3 resamples every step):
         # else a cloud of even weights (ESS high) would never take in a particle
         if effective_sample_size(w) < self.config.resample_ess * w.size or (
                 self.config.augmented and self.w_fast < self.w_slow):
             self.resample(w)
-        self.counters["particle_steps"] += self.x.shape[0]
         pose, cov, nh = self.estimate()
         self._poses.append(pose)
         self._covs.append(cov)
@@ -302,10 +355,16 @@ class MCLocalization:
         if self._fresh:  # a uniform start: the first particles come from this step's views
             self._fresh = False
             self.x, src = self._from_observations(self.x.shape[0], *self._last_obs)
+            self._injected = np.zeros(self.x.shape[0], dtype=bool)
             self.logw = np.full(self.x.shape[0], -math.log(self.x.shape[0]))
             ll -= self._single_loglik(src, *self._last_obs)
+        hits = np.zeros(self.x.shape[0], dtype=np.int64)
+        geometry = landmark_geometry(self.x, self._map, bearings=bool(
+            matched.any() or self._sensor.fov < 2.0 * math.pi)) if (
+            matched.any() or self.config.negative_info) else None
         if labelled.any():
             rows = np.flatnonzero(labelled)
+            hits += rows.size
             lm = self._map[[self._index[int(ids[i])] for i in rows]]
             ll += range_bearing_loglik(self.x, lm, z[rows], self._var).sum(axis=1)
             ll -= rows.size * 0.5 * math.log(4.0 * math.pi**2 * self._var[0] * self._var[1])
@@ -313,15 +372,32 @@ class MCLocalization:
         if matched.any():
             v = self._var_match
             ll += best_match_loglik(self.x, self._map, z[matched], v,
-                                    self.config.match_d2).sum(axis=1)
+                                    self.config.match_d2, hits, geometry).sum(axis=1)
             ll -= int(matched.sum()) * 0.5 * math.log(4.0 * math.pi**2 * v[0] * v[1])
-        # average likelihood per observation: (sum_i w_i p(z | x_i))^(1/m)
-        w_avg = math.exp(float(logsumexp(self.logw + ll)) / m)
+        if self.config.negative_info:
+            unseen = np.maximum(in_view_counts(self.x, self._map, self._sensor, geometry) - hits, 0)
+            ll += unseen * self._log_miss
+        # average likelihood per observation: (sum_i w_i p(z | x_i))^(1/m), over the belief's
+        # particles: those injected at the last resampling are a proposal, not draws from the
+        # belief, and counting them would lower the average by the injected share, which would
+        # keep the injection going by itself
+        own = ~self._injected
+        if own.any():
+            lw = self.logw[own] - float(logsumexp(self.logw[own]))
+            w_avg = math.exp(float(logsumexp(lw + ll[own])) / m)
+        else:
+            w_avg = math.exp(float(logsumexp(self.logw + ll)) / m)
         a_s, a_f = self.config.alpha_slow, self.config.alpha_fast
-        if self.w_slow == 0.0:  # both start at the first average (from 0, w_slow would take
-            self.w_slow = self.w_fast = w_avg  # ~1 / alpha_slow steps to get there)
-        self.w_slow += a_s * (w_avg - self.w_slow)
-        self.w_fast += a_f * (w_avg - self.w_fast)
+        # both filters start at 0 (Table 8.3) and are read bias-corrected, divided by
+        # 1 - (1 - alpha)^t after t updates: the exponentially weighted mean of the averages
+        # seen so far (uncorrected, w_slow would need ~1 / alpha_slow = 1000 steps to leave 0;
+        # started at the first average instead, it would stay near that one value as long)
+        self._w_raw[0] += a_s * (w_avg - self._w_raw[0])
+        self._w_raw[1] += a_f * (w_avg - self._w_raw[1])
+        self._w_updates += 1
+        t = self._w_updates
+        self.w_slow = self._w_raw[0] / (1.0 - (1.0 - a_s) ** t)
+        self.w_fast = self._w_raw[1] / (1.0 - (1.0 - a_f) ** t)
         try:
             w, _ = normalise_log_weights(self.logw + ll)
         except EstimatorError as exc:
@@ -383,6 +459,7 @@ class MCLocalization:
         if cfg.kld:
             x = x[rng.permutation(n_draw)]  # a prefix of a permuted systematic draw
         p_inject = 0.0
+        flag = np.zeros(n_draw, dtype=bool)
         if cfg.augmented and self.w_slow > 0.0:
             p_inject = max(0.0, 1.0 - self.w_fast / self.w_slow)
         if p_inject > 0.0:
@@ -393,14 +470,18 @@ class MCLocalization:
             n = self._kld_count(x)
             x = x[:n]
         n = x.shape[0]
-        if p_inject > 0.0:
-            self.counters["injected"] += float(flag[:n].sum())  # noqa: F821 (set above)
-        if cfg.roughening > 0.0 and n > 1:
-            ext = np.array([np.ptp(x[:, 0]), np.ptp(x[:, 1]),
-                            np.ptp(np.asarray(wrap_angle(x[:, 2] - x[0, 2])))])
-            sig = cfg.roughening * ext * n ** (-1.0 / 3.0)
-            x = x + rng.standard_normal((n, 3)) * sig
-            x[:, 2] = wrap_angle(x[:, 2])
+        self._injected = flag[:n].copy()
+        self.counters["injected"] += float(self._injected.sum())
+        own = ~self._injected  # the resampled particles: roughened by their own extent
+        n_own = int(own.sum())
+        if cfg.roughening > 0.0 and n_own > 1:
+            xo = x[own]
+            ext = np.array([np.ptp(xo[:, 0]), np.ptp(xo[:, 1]),
+                            np.ptp(np.asarray(wrap_angle(xo[:, 2] - xo[0, 2])))])
+            sig = cfg.roughening * ext * n_own ** (-1.0 / 3.0)
+            xo = xo + rng.standard_normal((n_own, 3)) * sig
+            xo[:, 2] = wrap_angle(xo[:, 2])
+            x[own] = xo
         self.x = x
         self.logw = np.full(n, -math.log(n))
         self.counters["resamples"] += 1.0
@@ -464,6 +545,8 @@ class MCLocalization:
         labels = lab[ix, iy, it]
         uniq, inv = np.unique(labels, return_inverse=True)
         w = np.exp(self.logw)
+        if (~self._injected).any():  # just injected particles are no sample of the belief yet
+            w = np.where(self._injected, 0.0, w)
         return inv, np.bincount(inv, weights=w, minlength=uniq.size)
 
     def estimate(self) -> tuple[FloatArray, FloatArray, int]:
@@ -473,6 +556,8 @@ class MCLocalization:
         inv, cw = self.clusters()
         best = int(np.argmax(cw))
         sel = inv == best
+        if (sel & ~self._injected).any():
+            sel &= ~self._injected
         x = self.x[sel]
         w = np.exp(self.logw[sel])
         w = w / w.sum()
@@ -490,5 +575,5 @@ class MCLocalization:
 
 
 __all__ = ["MCLConfig", "MCLocalization", "best_match_loglik", "effective_sample_size",
-           "kld_bound",
+           "in_view_counts", "kld_bound", "landmark_geometry",
            "low_variance_indices", "normalise_log_weights", "sample_motion"]

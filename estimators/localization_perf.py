@@ -8,7 +8,8 @@ per update, medians over the repetitions:
 * step: the whole update as the estimator does it;
 * floor: one vectorised pass over the particle arrays doing the same arithmetic with none of
   the estimator's bookkeeping: the sampled motion (3 normals per particle, the composition),
-  the (N, 10) range-bearing log-likelihood, its log-sum-exp normalisation and one systematic
+  the (N, 10) range-bearing log-likelihood, the negative information (the (N, M) ranges to the
+  map's M = 100 landmarks, counted in range), its log-sum-exp normalisation and one systematic
   resampling (cumulative sum and search); the least a particle update can cost in numpy;
 * step / floor, and the log-log slope of step time against N (1 = linear).
 
@@ -43,8 +44,9 @@ from slamcmp.geometry import range_bearing
 
 PARTICLES = (1_000, 10_000, 100_000)
 IN_VIEW = 10
+LOG_MISS = math.log(MCLConfig().miss_prob)
 MAP_M = 40.0
-SENSOR = SensorSpec(max_range=30.0, sigma_range=0.05, sigma_bearing=0.02)
+SENSOR = SensorSpec(max_range=7.0, sigma_range=0.05, sigma_bearing=0.02)  # ~10 in view
 U = np.array([0.2, 0.0, 0.02])
 Q = np.diag([0.01**2, 0.004**2, 0.002**2 + 0.001**2])
 
@@ -78,8 +80,9 @@ def _info(kmap: KnownMap, pose: np.ndarray, sigma: float) -> ScenarioInfo:
 
 
 def _floor(x: np.ndarray, lm: np.ndarray, z: np.ndarray, var: np.ndarray,
-           rng: np.random.Generator) -> np.ndarray:
-    """The floor of the module docstring: motion, likelihood, normalisation, resampling."""
+           rng: np.random.Generator, world: np.ndarray) -> np.ndarray:
+    """The floor of the module docstring: motion, likelihood (the observed landmarks lm, the
+    map's world for the negative information), normalisation, resampling."""
     n = rng.standard_normal(x.shape) * np.sqrt(np.diag(Q))
     ux, uy, ut = U[0] + n[:, 0], U[1] + n[:, 1], U[2] + n[:, 2]
     c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
@@ -89,6 +92,9 @@ def _floor(x: np.ndarray, lm: np.ndarray, z: np.ndarray, var: np.ndarray,
     b = np.arctan2(dy, dx) - th[:, None] - z[None, :, 1]
     b = (b + np.pi) % (2 * np.pi) - np.pi
     ll = -0.5 * (((np.hypot(dx, dy) - z[None, :, 0]) ** 2 / var[0] + b * b / var[1]).sum(1))
+    # negative information: the map's landmarks in range that were not seen
+    r = np.hypot(world[None, :, 0] - px[:, None], world[None, :, 1] - py[:, None])
+    ll += (((r >= SENSOR.min_range) & (r <= SENSOR.max_range)).sum(1) - z.shape[0]) * LOG_MISS
     w = np.exp(ll - logsumexp(ll))
     return np.stack([px, py, th], 1)[low_variance_indices(w, w.size, rng)]
 
@@ -128,7 +134,7 @@ def mcl_rows(particles=PARTICLES, repeat: int = 0) -> list[dict[str, float]]:
         t["estimate"] = _median_ms(est.estimate, reps)
         t["step"] = _median_ms(full, reps)
         t["floor"] = _median_ms(
-            lambda x0=x0, lm=lm, z=z, v=est._var, r=rng: _floor(x0, lm, z, v, r),
+            lambda x0=x0, lm=lm, z=z, v=est._var, r=rng: _floor(x0, lm, z, v, r, kmap.positions),
             reps)
         rows.append({"particles": float(n), **t, "ratio": t["step"] / t["floor"]})
     return rows

@@ -22,6 +22,7 @@ use the suite's ``[metrics] alpha`` as recorded in the manifest.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -87,8 +88,11 @@ def _scenario_section(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str
             "consistency": consistency, "real": real}
 
 
-def build_report(run_dir: Path) -> Path:
+def build_report(run_dir: Path, jobs: int | None = None) -> Path:
     """Build ``run_dir/report/index.html`` (and its PNGs) from the run directory alone.
+
+    ``jobs``: processes that write the figures (None: one per CPU; 0 or 1: this process
+    only); the bytes do not depend on it.
 
     Returns the path of index.html. Raises InputError when the run directory or its manifest
     is missing or unreadable, or the manifest's alpha is not a number in (0, 1).
@@ -99,10 +103,11 @@ def build_report(run_dir: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     for old in out.glob("*.png"):
         old.unlink()
-    sink = FigureSink(out)
     scenarios = data.scenarios()
     names = estimator_order(data.manifest, {t.estimator for t in data.trials})
-    with matplotlib.rc_context(F.PAPER_RC), F.colours_for(names):
+    workers = max(0, (os.cpu_count() or 1) if jobs is None else int(jobs))
+    with matplotlib.rc_context(F.PAPER_RC), F.colours_for(names), \
+            FigureSink(out, workers=workers if workers > 1 else 0) as sink:
         sections = [_scenario_section(data, sink, sc) for sc in scenarios]
         sweeps = scaling(data, sink)
         localization = localization_section(data, sink, scenarios)

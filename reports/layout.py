@@ -3,6 +3,9 @@ legend per figure, log scales for rows of axes. Sections draw; this module files
 
 from __future__ import annotations
 
+import os
+import sys
+import traceback
 from pathlib import Path
 from typing import Any
 
@@ -14,17 +17,66 @@ from slamcmp.reports.data import Figure
 
 class FigureSink:
     """Writes each figure of the report to ``out/<name>`` (no timestamps) and keeps them in
-    the order drawn: that order is the page's list of files."""
+    the order drawn: that order is the page's list of files.
 
-    def __init__(self, out: Path) -> None:
+    ``workers`` > 0 (Linux): each figure is rendered and written by a forked child while the
+    report goes on drawing the next one, at most ``workers`` children at a time (the layout and
+    the PNG encoding are most of a figure's cost). The child renders the figure object as the
+    parent built it, so the bytes are those of a serial build. :meth:`close` waits for every
+    child and raises if one failed; use the sink as a context manager."""
+
+    def __init__(self, out: Path, workers: int = 0) -> None:
         self.out = Path(out)
         self.figures: list[Figure] = []
+        self.workers = int(workers) if hasattr(os, "fork") and sys.platform == "linux" else 0
+        self._children: list[tuple[int, Path]] = []
 
     def save(self, fig: Any, name: str, title: str, caption: str) -> Figure:
-        F.save_png(fig, self.out / name)
+        path = self.out / name
+        if self.workers > 0:
+            while len(self._children) >= self.workers:
+                self._reap(self._children.pop(0))
+            pid = os.fork()
+            if pid == 0:  # the child: render, write, leave without running the parent's exit
+                code = 0
+                try:
+                    F.save_png(fig, path)
+                except BaseException:  # noqa: BLE001 (reported by the parent)
+                    traceback.print_exc()
+                    code = 1
+                finally:
+                    os._exit(code)
+            self._children.append((pid, path))
+        else:
+            F.save_png(fig, path)
         f = Figure(name, title, caption)
         self.figures.append(f)
         return f
+
+    @staticmethod
+    def _reap(child: tuple[int, Path]) -> None:
+        pid, path = child
+        _, status = os.waitpid(pid, 0)
+        if status != 0:
+            raise RuntimeError(f"writing {path} failed in its drawing process (status {status})")
+
+    def close(self) -> None:
+        """Wait for every figure still being written."""
+        children, self._children = self._children, []
+        errors = []
+        for child in children:
+            try:
+                self._reap(child)
+            except RuntimeError as exc:
+                errors.append(exc)
+        if errors:
+            raise errors[0]
+
+    def __enter__(self) -> FigureSink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def row_log(row: np.ndarray, decades: float) -> None:

@@ -21,12 +21,27 @@ from typing import Any
 
 import numpy as np
 
+from slamcmp.datasets.localization import problem_of
 from slamcmp.reports import figures as F
 from slamcmp.reports.data import Figure, RunData, Scenario
 from slamcmp.reports.layout import FigureSink, figure_legend
 
-SNAPSHOT_STEPS = {"global": (1, 5, 20, 50), "kidnap": (99, 101, 110, 140)}
+GLOBAL_SNAPSHOTS = (1, 5, 20, 50)  # a uniform prior: the first views, then converged
+KIDNAP_SNAPSHOTS = (-1, 1, 10, 40)  # steps from the kidnapping: before, after, recovering
 DEFAULT_SNAPSHOTS = (1, 10, 50)
+
+
+def snapshot_steps(scenario: Any) -> tuple[int, ...]:
+    """The steps the snapshot figure shows for a scenario: around the kidnapping for a kidnap
+    problem, the first steps for a global one; within the scenario's steps."""
+    spec = problem_of(scenario)
+    if spec is not None and spec.problem == "kidnap":
+        steps = tuple(spec.kidnap_step + d for d in KIDNAP_SNAPSHOTS)
+    elif spec is not None and spec.problem == "global":
+        steps = GLOBAL_SNAPSHOTS
+    else:
+        steps = DEFAULT_SNAPSHOTS
+    return tuple(k for k in steps if 1 <= k <= scenario.n_steps)
 
 
 def localization_scenarios(data: RunData, scenarios: list[Scenario]) -> list[Scenario]:
@@ -46,12 +61,16 @@ def localization_section(data: RunData, sink: FigureSink,
     if not locs:
         return None
     figs = [error_time_figure(data, sink, locs), convergence_figure(data, sink, locs)]
+    mismatches: list[str] = []
     for sc in locs:
-        figs.append(snapshot_figure(data, sink, sc))
+        try:
+            figs.append(snapshot_figure(data, sink, sc))
+        except ReplayMismatch as exc:  # no snapshot rather than one of another trial
+            mismatches.append(str(exc))
     replayed = sorted({f"{e} ({sc.name}, seed {sc.seed})" for sc in locs
                        for e in snapshot_rows(data, sc)})
     return {"figures": [f for f in figs if f is not None], "table": _table(data, locs),
-            "replayed": replayed}
+            "replayed": replayed, "mismatches": mismatches}
 
 
 # ------------------------------------------------------------------------------ figures
@@ -161,26 +180,43 @@ def convergence_figure(data: RunData, sink: FigureSink, locs: list[Scenario]) ->
 # ------------------------------------------------------------------------------ snapshots
 
 
-def _replay(tr: Any, until: int, steps: tuple[int, ...]) -> tuple[Any, dict[int, Any]]:
-    """Run the trial's estimator again up to step ``until``; the state at ``steps``."""
+def _trial_scenario(tr: Any) -> Any:
+    """The scenario of a trial, made again from what its trial file records."""
     from slamcmp.datasets import catalogue
+
+    m = tr.meta
+    return catalogue.load_source(m["scenario_source"], m["root_seed"], m["seed"],
+                                 m.get("scenario_overrides") or None)
+
+
+def _replay(tr: Any, scenario: Any, steps: tuple[int, ...]) -> dict[int, Any]:
+    """Run the trial's estimator again on its scenario up to the last of ``steps``; the
+    state at ``steps``."""
     from slamcmp.estimators import registry
     from slamcmp.estimators.base import estimator_rng
 
     m = tr.meta
-    scenario = catalogue.load_source(m["scenario_source"], m["root_seed"], m["seed"],
-                                     m.get("scenario_overrides") or None)
+    until = max(steps)
     est = registry.make(m["estimator_kind"], dict(tr.run.options or {}),
                         module=m.get("estimator_module"))
     est.reset(scenario.info(), estimator_rng(m["root_seed"], m["seed"], m["estimator"]))
     snaps: dict[int, Any] = {}
+    stored = np.asarray(tr.run.online_poses)
     for st in scenario.steps():
         if st.k > until:
             break
-        est.step(st)
+        pose = np.asarray(est.step(st).pose)
+        if not np.array_equal(pose, stored[st.k]):  # the replay must be the stored trial
+            raise ReplayMismatch(f"{m['estimator']} ({m['scenario']}, seed {m['seed']}): the "
+                                 f"replay's pose at step {st.k} differs from the trial's "
+                                 f"stored one ({pose} vs {stored[st.k]})")
         if st.k in steps:
             snaps[st.k] = _state(est)
-    return scenario, snaps
+    return snaps
+
+
+class ReplayMismatch(RuntimeError):
+    """A replayed trial left the stored one (other code or library version than the run's)."""
 
 
 def _state(est: Any) -> Any:
@@ -204,13 +240,14 @@ def snapshot_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | N
     rows = snapshot_rows(data, sc)
     if not rows:
         return None
-    steps = SNAPSHOT_STEPS.get(sc.name, DEFAULT_SNAPSHOTS)
+    scenario = _trial_scenario(sc.trials[(rows[0], sc.seed)])  # one seed: one scenario
+    steps = snapshot_steps(scenario)
+    if not steps:
+        return None
     fig = F.new_figure(3.2 * len(steps), 3.3 * len(rows))
     axes = fig.subplots(len(rows), len(steps), squeeze=False)
     for i, e in enumerate(rows):
-        tr = sc.trials[(e, sc.seed)]
-        steps = tuple(k for k in steps if k <= int(tr.meta["n_steps"]))
-        scenario, snaps = _replay(tr, max(steps), steps)
+        snaps = _replay(sc.trials[(e, sc.seed)], scenario, steps)
         lm = scenario.known_map.positions
         for j, k in enumerate(steps):
             ax = axes[i, j]
@@ -244,7 +281,9 @@ def snapshot_figure(data: RunData, sink: FigureSink, sc: Scenario) -> Figure | N
                      "from 0 to its own maximum) and the particle cloud (colour: weight), at "
                      f"steps {', '.join(map(str, steps))}. Red squares: the map's landmarks; "
                      "magenta: the true pose and heading. Recomputed from the trial's "
-                     "scenario, seed and options (the run directory keeps no beliefs).")
+                     "scenario, seed and options (the run directory keeps no beliefs); the "
+                     "recomputed pose equals the stored one at every step up to the last "
+                     "snapshot, bit for bit.")
 
 
 # ------------------------------------------------------------------------------ table
@@ -282,3 +321,96 @@ def _num(v: float, digits: int = 0) -> str:
 
 
 __all__ = ["localization_scenarios", "localization_section"]
+
+
+# ------------------------------------------------------------------------------ verdicts
+
+
+def problem_name(data: RunData, sc: Scenario) -> str | None:
+    """The localization problem of a scenario ("track" | "global" | "kidnap") as the
+    manifest's resolved recipe records it; None for a SLAM scenario."""
+    recipe = ((data.manifest.get("config") or {}).get("recipes") or {}).get(sc.name) or {}
+    loc = recipe.get("localization") if isinstance(recipe, dict) else None
+    if isinstance(loc, dict) and loc.get("problem"):
+        return str(loc["problem"])
+    if any(data.seed_values(sc.name, e, "online", "loc_converged_within")
+           for e in sc.estimators):
+        return "track"  # recorded data with a map: judged as tracking
+    return None
+
+
+def _share(data: RunData, sc: Scenario, e: str, metric: str) -> str:
+    rate, n = _rate(data, sc, e, metric)
+    return f"{round(rate * n)} of {n}"
+
+
+def localization_sentences(data: RunData, sc: Scenario) -> list[str]:
+    """What a localization scenario showed, from the loc_* rows: who converges (within the
+    suite's converge_within_steps) and how fast, who recovers from a kidnapping, the error
+    and NEES after convergence. Empty for a SLAM scenario."""
+    problem = problem_name(data, sc)
+    if problem is None:
+        return []
+    within = int(data_option(data, "converge_within_steps", 50))
+    out = []
+    conv = {e: _rate(data, sc, e, "loc_converged_within")[0] for e in sc.estimators}
+    yes = [e for e in sc.estimators if conv[e] >= 0.95]
+    no = [e for e in sc.estimators if conv[e] == 0.0]
+    some = [e for e in sc.estimators if e not in yes and e not in no]
+    if yes:
+        out.append(f"Localized within {within} steps in at least 95 % of seeds: " + ", ".join(
+            f"{e} ({_share(data, sc, e, 'loc_converged_within')}, median step "
+            f"{_num(_median(data, sc, e, 'loc_converge_step'))})" for e in yes) + ".")
+    if some:
+        out.append("In some seeds only: " + ", ".join(
+            f"{e} ({_share(data, sc, e, 'loc_converged_within')})" for e in some) + ".")
+    if no:
+        why = (" (a local estimator started from the prior's mean: with a prior that says "
+               "\"anywhere\" it is expected to fail)" if problem == "global" else "")
+        out.append(f"Never localized: {', '.join(no)}{why}.")
+    if problem == "kidnap":
+        rec = {e: _rate(data, sc, e, "loc_recovered")[0] for e in sc.estimators}
+        ok = [e for e in sc.estimators if rec[e] >= 0.9]
+        never = [e for e in sc.estimators if rec[e] == 0.0]
+        if ok:
+            out.append("Recovered after the kidnapping in at least 90 % of seeds: " + ", ".join(
+                f"{e} ({_share(data, sc, e, 'loc_recovered')}, median "
+                f"{_num(_median(data, sc, e, 'loc_recovery_steps'))} steps)" for e in ok) + ".")
+        rest = [e for e in sc.estimators if e not in ok and e not in never]
+        if rest:
+            out.append("Recovered in some seeds: " + ", ".join(
+                f"{e} ({_share(data, sc, e, 'loc_recovered')})" for e in rest) + ".")
+        if never:
+            out.append(f"Never recovered: {', '.join(never)} (nothing in them re-opens a "
+                       "hypothesis once the belief has settled).")
+    done = [e for e in sc.estimators if math.isfinite(_mean(data, sc, e, "loc_ate_trans_rmse_m"))]
+    if done:
+        done.sort(key=lambda e: (_mean(data, sc, e, "loc_ate_trans_rmse_m"), e))
+        out.append("Once localized (" + ("before the kidnapping and after the recovery; "
+                                          if problem == "kidnap" else "") +
+                   "mean over the seeds that localized): position ATE " + ", ".join(
+                       f"{e} {_num(_mean(data, sc, e, 'loc_ate_trans_rmse_m'), 3)} m"
+                       for e in done) + "; mean pose NEES (3 expected) " + ", ".join(
+                       f"{e} {_num(_mean(data, sc, e, 'loc_nees_pose_mean'), 2)}"
+                       for e in done) + ".")
+    return out
+
+
+def localization_cells(data: RunData, sc: Scenario) -> dict[str, str]:
+    """The "which to use when" cells of a localization scenario: the lowest ATE once
+    localized among the estimators that localized in at least 95 % of seeds (and, on a kidnap,
+    recovered in at least 90 %)."""
+    problem = problem_name(data, sc)
+    ok = [e for e in sc.estimators if _rate(data, sc, e, "loc_converged_within")[0] >= 0.95
+          and (problem != "kidnap" or _rate(data, sc, e, "loc_recovered")[0] >= 0.9)]
+    ate = {e: _mean(data, sc, e, "loc_ate_trans_rmse_m") for e in ok}
+    ok = sorted((e for e in ok if math.isfinite(ate[e])), key=lambda e: (ate[e], e))
+    online = (f"{ok[0]} ({_num(ate[ok[0]], 3)} m once localized; localized"
+              f"{' and recovered' if problem == 'kidnap' else ''}: {', '.join(ok)})"
+              if ok else "none localized reliably")
+    ms = {e: _median(data, sc, e, "loc_time_per_update_ms") for e in ok}
+    cheap = sorted((e for e in ok if math.isfinite(ms[e])), key=lambda e: (ms[e], e))
+    cost = (f"{cheap[0]} ({_num(ms[cheap[0]], 2)} ms per update, median; of those that "
+            "localized" + (" and recovered)" if problem == "kidnap" else ")")
+            if cheap else "none localized reliably")
+    return {"online": online, "final": "\u2014 (localization is judged online)", "cost": cost}

@@ -19,6 +19,11 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 from slamcmp.reports.data import RunData, Scenario
+from slamcmp.reports.localization import (
+    localization_cells,
+    localization_sentences,
+    problem_name,
+)
 from slamcmp.reports.stats import Ranking, rank
 from slamcmp.reports.text import coverage, fmt, pct
 
@@ -70,6 +75,7 @@ class ScenarioVerdict:
     excluded: dict[str, str]
     sentences: list[str]
     when: dict[str, str]
+    localization: bool = False
 
 
 def _names(xs: list[str] | tuple[str, ...]) -> str:
@@ -140,9 +146,14 @@ def scenario_verdict(data: RunData, sc: Scenario) -> ScenarioVerdict:
             if f is not None and t is not None:
                 heavy[e] = (f, t)
     v = ScenarioVerdict(sc.name, sc.anchor, len(sc.seeds), sc.has_truth, acc, step_cost,
-                        total_cost, cons, coverage(data.alpha), failed, heavy, excluded, [], {})
+                        total_cost, cons, coverage(data.alpha), failed, heavy, excluded, [], {},
+                        localization=problem_name(data, sc) is not None)
     v.sentences.extend(sentences(data, sc, v, phases))
     v.when.update(when_cells(v))
+    if v.localization:
+        v.when.update(localization_cells(data, sc))
+        if problem_name(data, sc) != "track":
+            v.when["consistent"] = "not judged over the run (it includes the search)"
     return v
 
 
@@ -278,7 +289,12 @@ def failure_sentence(v: ScenarioVerdict) -> str:
 def sentences(data: RunData, sc: Scenario, v: ScenarioVerdict,
               phases: dict[str, tuple[str, ...]]) -> list[str]:
     out: list[str | None] = []
-    if sc.has_truth:
+    loc = localization_sentences(data, sc)
+    if loc:  # whole-run ATE and ANEES would count the search before convergence
+        out.extend(loc)
+        if problem_name(data, sc) == "track":  # the start is known: the whole run counts
+            out.append(consistency_sentence(v))
+    elif sc.has_truth:
         on, fin = v.accuracy["online"], v.accuracy["final"]
         same = [e for e in on.order if e in fin.means and
                 data.seed_values(sc.name, e, "online", ATE)
@@ -324,6 +340,8 @@ def when_cells(v: ScenarioVerdict) -> dict[str, str]:
     c = ", ".join(cons) or ("none" if v.consistency else "\u2014")
     if some:
         c += "; in one phase only: " + ", ".join(some)
+    if v.localization:
+        return {"online": "", "final": "", "consistent": c, "cost": _cell(v.total_cost)}
     return {"online": _cell(v.accuracy["online"]) if v.has_truth else "no ground truth",
             "final": _cell(v.accuracy["final"]) if v.has_truth else "no ground truth",
             "consistent": c, "cost": _cell(v.total_cost)}
@@ -341,8 +359,8 @@ def overview(vs: list[ScenarioVerdict]) -> list[str]:
         tested = 0
         for v in vs:
             r = v.total_cost if key == "cost" else v.accuracy.get(key)
-            if r is None or r.best is None or r.n_seeds < 2 or (key != "cost" and
-                                                                 not v.has_truth):
+            if r is None or r.best is None or r.n_seeds < 2 or v.localization or (
+                    key != "cost" and not v.has_truth):  # localization: its own sentences
                 continue  # nothing to compare across seeds
             tested += 1
             for e in r.marked:

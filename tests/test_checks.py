@@ -59,13 +59,47 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return suite, out
 
 
+# The localization problems, short: a known start, and a kidnapping (recovery rows).
+TINY_LOC = """
+summary = "checks test: localization with the map given"
+root_seed = 11
+seeds = 2
+
+[[scenario]]
+name = "track"
+source = "track"
+overrides = { steps = 30 }
+
+[[scenario]]
+name = "kidnap"
+source = "kidnap"
+overrides = { steps = 30, "localization.kidnap_step" = 15 }
+
+[[estimator]]
+name = "ekf-loc"
+options = { association = "auto" }
+"""
+
+
 @pytest.fixture(scope="module")
-def emitted(tiny: tuple[Path, Path]) -> set[str]:
-    """Every metric name the metrics layer emitted for the tiny run: per-trial rows of
-    slamcmp.metrics.evaluate, the cross-seed aggregate rows (metrics.csv holds both) and the
-    difference-to-reference rows of data without ground truth."""
+def tiny_loc(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The run directory of the tiny localization suite, run serially."""
+    base = tmp_path_factory.mktemp("checks-loc")
+    suite = base / "tiny-loc.toml"
+    suite.write_text(TINY_LOC)
+    out = base / "run"
+    runner.run_suite(suite, executor="serial", out=out, report=False, progress="none")
+    return out
+
+
+@pytest.fixture(scope="module")
+def emitted(tiny: tuple[Path, Path], tiny_loc: Path) -> set[str]:
+    """Every metric name the metrics layer emitted for the tiny runs: per-trial rows of
+    slamcmp.metrics.evaluate, the cross-seed aggregate rows (metrics.csv holds both), the
+    difference-to-reference rows of data without ground truth and the localization rows."""
     run_dir = tiny[1]
     names = set(store.load_metrics(run_dir)["metric"].astype(str))
+    names |= set(store.load_metrics(tiny_loc)["metric"].astype(str))
     trials = {(t.estimator, t.seed): t for t in store.load_trials(run_dir)}
     names |= {r["metric"] for r in difference_rows(trials[("ekf", 0)], trials[("batch", 0)])}
     return names
@@ -73,7 +107,8 @@ def emitted(tiny: tuple[Path, Path]) -> set[str]:
 
 def test_the_tiny_run_emits_every_kind_of_row(emitted: set[str]) -> None:
     for name in ("ate_trans_rmse_m", "chi2_per_dof", "nis_per_dof", "loop_err_drop_ratio",
-                 "anees_pose_mean", "n_runs", "diff_traj_rmse_m", "time_per_step_median_s"):
+                 "anees_pose_mean", "n_runs", "diff_traj_rmse_m", "time_per_step_median_s",
+                 "loc_converged_within", "loc_recovered", "loc_ate_trans_rmse_m"):
         assert name in emitted, name
 
 

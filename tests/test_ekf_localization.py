@@ -95,3 +95,22 @@ def test_needs_a_known_map_and_is_no_oracle():
     spec = registry.get("ekf-loc")
     assert not spec.oracle and spec.family == "localization"
     assert not EKFLocalization.requires_oracle  # the map comes with the scenario, not the truth
+
+
+def test_nearest_landmark_equals_the_one_by_one_mahalanobis_search():
+    """The map-wide nearest-neighbour search against a loop over the landmarks with the
+    filter's own H and innovation (the lecture's matching step written out)."""
+    rng = np.random.default_rng(7)
+    f = EKFLocalization(EKFLocConfig(association="nn"))
+    f.set_map(np.arange(30), rng.uniform(-10.0, 10.0, (30, 2)))
+    f._R = np.diag([0.1**2, 0.03**2])
+    for _ in range(200):
+        f._x = np.array([*rng.uniform(-8.0, 8.0, 2), rng.uniform(-np.pi, np.pi)])
+        A = rng.normal(size=(3, 3)) * rng.uniform(0.01, 1.0)
+        f._P = A @ A.T + 1e-4 * np.eye(3)
+        z = np.array([rng.uniform(0.5, 12.0), rng.uniform(-np.pi, np.pi)])
+        d2 = []
+        for j in range(30):
+            H, v = f._measurement(j, z)
+            d2.append(float(v @ np.linalg.solve(H @ f._P @ H.T + f._R, v)))
+        assert f._nearest(z) == int(np.argmin(d2))

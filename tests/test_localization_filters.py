@@ -4,6 +4,7 @@ the particle primitives (log-sum-exp, low-variance resampling, the KLD bound).""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 from scipy.stats import norm
 
 from slamcmp.datasets.localization import uniform_prior
-from slamcmp.datasets.types import KnownMap, ScenarioInfo, SensorSpec
+from slamcmp.datasets.types import KnownMap, ScenarioInfo, SensorSpec, Step
 from slamcmp.estimators.localization_grid import (
     GridLocalization,
     GridLocConfig,
@@ -22,6 +23,7 @@ from slamcmp.estimators.localization_mcl import (
     MCLConfig,
     MCLocalization,
     effective_sample_size,
+    in_view_counts,
     kld_bound,
     low_variance_indices,
     normalise_log_weights,
@@ -158,3 +160,39 @@ def test_uniform_prior_gives_a_flat_grid_and_max_particles():
     m.reset(_info(mean, cov), np.random.default_rng(0))
     assert m.x.shape == (5000, 3)
     assert m.x[:, 0].min() >= -1.0 and m.x[:, 0].max() <= 9.0
+
+
+def test_in_view_counts_by_range_interval_and_field_of_view():
+    lm = np.array([[1.0, 0.0], [0.0, 3.0], [-5.0, 0.0], [0.2, 0.0]])
+    x = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, math.pi]])
+    sensor = SensorSpec(min_range=0.5, max_range=4.0, fov=2.0 * math.pi)
+    # (1, 0) and (0, 3) are in range from both; (-5, 0) too far; (0.2, 0) too near
+    assert in_view_counts(x, lm, sensor).tolist() == [2, 2]
+    front = SensorSpec(min_range=0.5, max_range=6.0, fov=math.radians(100.0))
+    # heading 0 sees (1, 0) ahead; heading pi sees (-5, 0) ahead; (0, 3) is 90 deg aside
+    assert in_view_counts(x, lm, front).tolist() == [1, 1]
+
+
+def test_negative_information_tells_a_lattice_shift_from_the_truth():
+    """A row of landmarks 4 m apart; at the row's left end the robot sees one. The same
+    observation fits the pose shifted by one spacing, which, though, expects a second
+    landmark in view that was not seen."""
+    lm = np.array([[0.0, 0.0], [4.0, 0.0], [8.0, 0.0]])
+    info = dataclasses.replace(
+        _info([-2.0, -1.0, 0.0], np.diag([0.01, 0.01, 0.001])),
+        known_map=KnownMap(np.arange(3), lm),
+        sensor=SensorSpec(sigma_range=0.05, sigma_bearing=0.01, max_range=4.5, min_range=0.1))
+    truth = np.array([-2.0, -1.0, 0.0])
+    z = np.array([[math.hypot(2.0, 1.0)], [math.atan2(1.0, 2.0)]])
+    step = Step(k=1, odometry=np.zeros(3), odometry_cov=np.eye(3) * 1e-6,
+                landmark_id=np.full(1, -1), range=z[0], bearing=z[1])
+    for negative in (False, True):
+        m = MCLocalization(MCLConfig(particles=2, min_particles=1, negative_info=negative))
+        m.reset(info, np.random.default_rng(0))
+        m.x = np.array([truth, truth + [4.0, 0.0, 0.0]])
+        m.logw = np.log(np.full(2, 0.5))
+        m._injected = np.zeros(2, dtype=bool)
+        m.weigh(step)
+        w = np.exp(m.logw)
+        # the shifted pose expects (0, 0) at 2.2 m as well: one miss, probability 0.05
+        assert w[1] / w[0] == pytest.approx(0.05 if negative else 1.0, rel=1e-9)

@@ -26,6 +26,7 @@ from slamcmp import InputError, store
 from slamcmp.metrics.summary import representative_value, select
 from slamcmp.reports import figures as F
 from slamcmp.reports.html import build_report
+from slamcmp.reports.layout import FigureSink
 from slamcmp.reports.text import fmt, pct
 from slamcmp.runner import finalize, run_suite
 
@@ -305,10 +306,25 @@ def test_building_twice_gives_identical_bytes(run_dir: Path, report: Path):
         return {p.name: p.read_bytes() for p in sorted(report.parent.iterdir())}
 
     first = snapshot()
-    build_report(run_dir)
+    build_report(run_dir, jobs=1)  # serial; the fixture's build wrote figures in children
+    assert snapshot() == first
+    build_report(run_dir, jobs=2)
     assert snapshot() == first
     # nothing of where the run directory lies (the header names the suite file, not it)
     assert str(run_dir) not in first["index.html"].decode("utf-8")
+
+
+def test_a_figure_that_fails_in_its_drawing_process_fails_the_build(tmp_path: Path):
+    from matplotlib.figure import Figure
+
+    class Broken(Figure):
+        def savefig(self, *a, **k):
+            raise ValueError("broken on purpose")
+
+    with pytest.raises(RuntimeError, match=r"writing .*broken.png failed in its drawing"):
+        with FigureSink(tmp_path, workers=2) as sink:
+            sink.save(Broken(), "broken.png", "t", "c")
+    assert not (tmp_path / "broken.png").exists()
 
 
 def test_missing_run_directory_is_an_input_error(tmp_path: Path):

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
+import hashlib
+import json
 import shutil
 import sys
 import time
@@ -169,6 +171,9 @@ def run_suite(
     _prepare_dir(run_dir, resume=resume, force=force, config=config, versions=versions)
     done = set() if force else store.finished_ids(run_dir)
     todo = [t for t in trials if t["id"] not in done]
+    for t in todo:  # what the data are made from: a worker reuses a scenario only for the same
+        t["data_key"] = hashlib.sha256(json.dumps(
+            config["recipes"][t["scenario"]["name"]], sort_keys=True).encode()).hexdigest()
     serial = executor == "serial" or (executor == "process" and jobs == 1)
     # Start the executor before anything is written: a failed start leaves no run directory.
     ex, close = (None, None) if serial or not todo else make_executor(executor, jobs, scheduler)

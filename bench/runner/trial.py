@@ -9,6 +9,7 @@ metrics and writes the trial file atomically.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import time
 from pathlib import Path
@@ -20,15 +21,43 @@ from slamcmp import store
 from slamcmp.datasets.types import Scenario
 from slamcmp.runner.provenance import peak_rss_mb, rss_mb
 
+# The last scenarios this worker made, by (source, root seed, seed, overrides): trials run in
+# the order (scenario, seed, estimator), so the next trial of a worker mostly needs the same
+# data. Their arrays are read-only: an estimator cannot change what the next one is given.
+_RECENT: dict[str, Scenario] = {}
+_RECENT_SIZE = 2
+
+
+def _frozen(obj: Any) -> Any:
+    """``obj`` with every numpy array in it (dataclass fields, tuples) made read-only."""
+    if isinstance(obj, np.ndarray):
+        obj.flags.writeable = False
+    elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        for f in dataclasses.fields(obj):
+            _frozen(getattr(obj, f.name))
+    elif isinstance(obj, tuple | list):
+        for v in obj:
+            _frozen(v)
+    return obj
+
 
 def load_scenario(spec: dict[str, Any]) -> Scenario:
-    """The data of a planned trial, named with the suite's label."""
+    """The data of a planned trial, named with the suite's label (made once per worker for
+    consecutive trials of the same data; read-only)."""
     from slamcmp.datasets import catalogue
 
     sc = spec["scenario"]
-    scenario = catalogue.load_source(
-        sc["source"], spec["root_seed"], spec["seed"], sc["overrides"] or None
-    )
+    # data_key (the sweep's digest of the resolved recipe or of the recorded source): a
+    # recipe file edited between two runs served by one long-lived worker is made again
+    key = json.dumps([spec.get("data_key"), sc["source"], spec["root_seed"], spec["seed"],
+                      sc["overrides"]], sort_keys=True, default=str)
+    scenario = _RECENT.pop(key, None)
+    if scenario is None:
+        scenario = _frozen(catalogue.load_source(
+            sc["source"], spec["root_seed"], spec["seed"], sc["overrides"] or None))
+    _RECENT[key] = scenario  # the most recent last
+    while len(_RECENT) > _RECENT_SIZE:
+        del _RECENT[next(iter(_RECENT))]
     return dataclasses.replace(scenario, name=sc["name"])
 
 
