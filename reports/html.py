@@ -38,7 +38,7 @@ from slamcmp.reports.errors import error_figure
 from slamcmp.reports.failures import check_section, failed_trials
 from slamcmp.reports.headline import headline
 from slamcmp.reports.layout import FigureSink
-from slamcmp.reports.localization import localization_section
+from slamcmp.reports.localization import localization_section, problem_name
 from slamcmp.reports.maps import map_figure
 from slamcmp.reports.nees import nees_figure, summary_figure
 from slamcmp.reports.real import real_section
@@ -75,12 +75,18 @@ def _header(manifest: dict[str, Any], run_dir: Path) -> dict[str, Any]:
 def _scenario_section(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str, Any]:
     """The figures and tables of one scenario, in the page's order."""
     drawn = []
+    # a localization scenario: its errors against time, convergence and snapshots are in the
+    # localization section; loop closures and the consistency study are SLAM's questions
+    loc = problem_name(data, sc) is not None
     if sc.has_truth:
-        drawn += [map_figure(data, sink, sc), error_figure(data, sink, sc),
-                  nees_figure(data, sink, sc), summary_figure(data, sink, sc),
-                  closure_figure(data, sink, sc)]
+        drawn.append(map_figure(data, sink, sc))
+        if not loc:
+            drawn.append(error_figure(data, sink, sc))
+        drawn += [nees_figure(data, sink, sc), summary_figure(data, sink, sc)]
+        if not loc:
+            drawn.append(closure_figure(data, sink, sc))
     drawn.append(timing_figure(data, sink, sc))
-    consistency = consistency_study(data, sink, sc)
+    consistency = None if loc else consistency_study(data, sink, sc)
     real = real_section(data, sink, sc)
     return {"name": sc.name, "anchor": sc.anchor, "estimators": sc.estimators,
             "seeds": sc.seeds, "seed": sc.seed, "seed_reason": sc.seed_reason,

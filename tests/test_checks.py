@@ -13,6 +13,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from scipy.stats import chi2
+from suite_runs import run_suite_text
 
 from slamcmp import InputError, UsageError, checks, config, runner, store
 from slamcmp.baseline import (
@@ -51,12 +52,8 @@ name = "batch"
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """(suite file, run directory) of the tiny suite, run serially."""
-    base = tmp_path_factory.mktemp("checks")
-    suite = base / "tiny.toml"
-    suite.write_text(TINY)
-    out = base / "run"
-    runner.run_suite(suite, executor="serial", out=out, report=False, progress="none")
-    return suite, out
+    out = run_suite_text(tmp_path_factory.mktemp("checks"), TINY, "tiny")
+    return out.parent / "tiny.toml", out
 
 
 # The localization problems, short: a known start, and a kidnapping (recovery rows).
@@ -84,12 +81,7 @@ options = { association = "auto" }
 @pytest.fixture(scope="module")
 def tiny_loc(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The run directory of the tiny localization suite, run serially."""
-    base = tmp_path_factory.mktemp("checks-loc")
-    suite = base / "tiny-loc.toml"
-    suite.write_text(TINY_LOC)
-    out = base / "run"
-    runner.run_suite(suite, executor="serial", out=out, report=False, progress="none")
-    return out
+    return run_suite_text(tmp_path_factory.mktemp("checks-loc"), TINY_LOC, "tiny-loc")
 
 
 @pytest.fixture(scope="module")

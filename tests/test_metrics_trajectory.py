@@ -284,3 +284,27 @@ def test_label_map_and_association_scores():
     np.testing.assert_array_equal(m.matched_labels, [100, 101])
     assert (m.n_mapped, m.n_missed, m.n_spurious, m.n_duplicate) == (2, 1, 1, 1)
     np.testing.assert_allclose(m.err, [0.1, 0.0], atol=1e-12)
+
+
+def test_outlier_labels_known_cases_and_spans_of_constant_positions():
+    """Two landmarks; one moves at step 3 (change_steps). Labels: clutter (id -1) is an
+    outlier; an observation that fits the true world is not; a range 1 m off (d2 = 100 at
+    sigma 0.1) is; a sighting of the moved landmark at its old place after the move is."""
+    from slamcmp.metrics.trajectory import outlier_labels
+
+    poses = np.zeros((6, 3))
+    world = {0: {1: np.array([2.0, 0.0]), 2: np.array([0.0, 3.0])},
+             3: {1: np.array([2.0, 0.0]), 2: np.array([0.0, 5.0])}}
+
+    def landmarks_at(k: int) -> dict[int, np.ndarray]:
+        return world[3 if k >= 3 else 0]
+
+    steps = np.array([1, 1, 2, 2, 4, 5])
+    ids = np.array([-1, 1, 1, 2, 2, 2])
+    z = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [3.0, math.pi / 2],
+                  [3.0, math.pi / 2], [5.0, math.pi / 2 + 0.01]])
+    R = np.diag([0.1**2, 0.02**2])
+    expect = [True, False, True, False, True, False]
+    for change in ([3], None):  # the spans given, or asked step by step
+        got = outlier_labels(steps, ids, z, poses, landmarks_at, R, 41.45, change)
+        assert got.tolist() == expect

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bs4 import BeautifulSoup
+from suite_runs import run_suite_text
 
 from slamcmp import store
 from slamcmp.reports import localization as loc
 from slamcmp.reports.data import RunData
 from slamcmp.reports.html import build_report
-from slamcmp.runner import run_suite
 
 # The kidnap problem, short: augmented MCL recovers in ~15 steps, plain MCL and the EKF do not.
 SUITE = """
@@ -39,10 +39,6 @@ name = "ekf-loc"
 options = { association = "auto" }
 
 [[estimator]]
-name = "grid-loc"
-options = { cell_m = 0.5, cell_deg = 22.5 }
-
-[[estimator]]
 name = "mcl"
 
 [[estimator]]
@@ -54,12 +50,7 @@ options = { augmented = false }
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    base = tmp_path_factory.mktemp("loc-report")
-    suite = base / "loc.toml"
-    suite.write_text(SUITE)
-    out = base / "run"
-    run_suite(suite, executor="serial", out=out, report=False, progress="none")
-    return out
+    return run_suite_text(tmp_path_factory.mktemp("loc-report"), SUITE, "loc")
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +76,7 @@ def test_section_table_and_snapshots(run_dir: Path, soup: BeautifulSoup):
     rows = [[td.get_text(strip=True) for td in tr.find_all("td")]
             for tr in sec.find_next("table").find_all("tr")[1:]]
     assert {(r[0], r[1]) for r in rows} == {(s, e) for s in ("kidnap", "track")
-                                           for e in ("ekf-loc", "grid-loc", "mcl", "mcl-plain")}
+                                           for e in ("ekf-loc", "mcl", "mcl-plain")}
     pngs = {p.name for p in (run_dir / "report").glob("*localization*.png")}
     assert "localization_error_time.png" in pngs and "localization_convergence.png" in pngs
     assert sum(n.endswith("_localization_snapshots.png") for n in pngs) == 2

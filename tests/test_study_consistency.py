@@ -16,8 +16,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from scipy.stats import chi2
+from suite_runs import run_suite_text
 
-from slamcmp import runner, store
+from slamcmp import store
 
 SUITE = """
 summary = "reduced consistency study (tests)"
@@ -45,10 +46,8 @@ name = "isam2"
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory: pytest.TempPathFactory) -> pd.DataFrame:
-    d = tmp_path_factory.mktemp("study")
-    (d / "suite.toml").write_text(SUITE)
-    runner.run_suite(d / "suite.toml", jobs=2, out=d / "run", report=False, progress="none")
-    df = store.load_metrics(d / "run")
+    run = run_suite_text(tmp_path_factory.mktemp("study"), SUITE, executor="process", jobs=2)
+    df = store.load_metrics(run)
     return df[df.seed == "all"]
 
 

@@ -231,7 +231,7 @@ def _outlier_rows(out: _Rows, scenario: Scenario, run: EstimatorRun) -> None:
     o = scenario.observations
     lab = traj.outlier_labels(o.step, o.landmark_id, np.column_stack([o.range, o.bearing]),
                               scenario.poses_true, scenario.landmarks_at, scenario.sensor.R,
-                              OUTLIER_D2)
+                              OUTLIER_D2, [ev.step for ev in scenario.landmark_events])
     if not (lab.any() or scenario.landmark_events):
         return
     sc = traj.outlier_scores(run.final_associations, lab)

@@ -494,35 +494,46 @@ class OutlierScores:
 
 def outlier_labels(
     steps: ArrayLike, ids: ArrayLike, z: ArrayLike, poses_true: ArrayLike,
-    landmarks_at, R: ArrayLike, threshold: float,
+    landmarks_at, R: ArrayLike, threshold: float, change_steps: ArrayLike | None = None,
 ) -> Array:
     """(K,) bool, True for outliers (see :class:`OutlierScores`). steps, ids (K,); z (K, 2)
     [range, bearing]; poses_true (N+1, 3); landmarks_at(k) -> {id: (2,)} true positions at
-    step k; R (2, 2) the sensor covariance; threshold on d2 (2 dof)."""
-    from slamcmp.geometry import range_bearing, wrap_angle
+    step k; R (2, 2) the sensor covariance; threshold on d2 (2 dof); change_steps: the steps at
+    which landmarks move or vanish (positions are constant between them; None: asked for
+    every observed step). Vectorised over the observations of each span of constant
+    positions."""
+    from slamcmp.geometry import wrap_angle
 
     st = np.asarray(steps, dtype=np.int64)
     gi = np.asarray(ids, dtype=np.int64)
     Z = np.asarray(z, dtype=np.float64).reshape(-1, 2)
     X = np.asarray(poses_true, dtype=np.float64)
     Rinv = np.linalg.inv(np.asarray(R, dtype=np.float64))
-    out = np.zeros(st.shape[0], dtype=bool)
-    cache: dict[int, dict[int, Array]] = {}
-    for r in range(st.shape[0]):
-        if gi[r] < 0:
-            out[r] = True
+    out = gi < 0  # clutter: no true landmark
+    if change_steps is None:
+        starts = np.unique(st)
+    else:
+        starts = np.unique(np.concatenate([[0], np.asarray(change_steps, dtype=np.int64)]))
+    span = np.searchsorted(starts, st, side="right") - 1
+    for e in np.unique(span[~out]):
+        rows = np.flatnonzero(~out & (span == e))
+        world = landmarks_at(int(starts[e]))
+        keys = np.array(sorted(world), dtype=np.int64)
+        pos = np.array([world[int(i)] for i in keys], dtype=np.float64).reshape(-1, 2)
+        at = np.searchsorted(keys, gi[rows]) if keys.size else np.zeros(rows.size, np.int64)
+        at = np.minimum(at, max(keys.size - 1, 0))
+        known = keys.size > 0
+        known = np.zeros(rows.size, bool) if not known else keys[at] == gi[rows]
+        out[rows[~known]] = True  # gone (vanished) or never there
+        rows, at = rows[known], at[known]
+        if not rows.size:
             continue
-        k = int(st[r])
-        if k not in cache:
-            cache.clear()
-            cache[k] = landmarks_at(k)
-        pos = cache[k].get(int(gi[r]))
-        if pos is None:
-            out[r] = True
-            continue
-        v = Z[r] - range_bearing(X[k], pos)
-        v[1] = wrap_angle(v[1])
-        out[r] = bool(v @ Rinv @ v > threshold)
+        x = X[st[rows]]
+        dx, dy = pos[at, 0] - x[:, 0], pos[at, 1] - x[:, 1]
+        v = np.column_stack([Z[rows, 0] - np.hypot(dx, dy),
+                             np.asarray(wrap_angle(Z[rows, 1] - wrap_angle(
+                                 np.arctan2(dy, dx) - x[:, 2])))])
+        out[rows] = np.einsum("ri,ij,rj->r", v, Rinv, v) > threshold
     return out
 
 
