@@ -18,7 +18,7 @@ from slamcmp.reports import localization as loc
 from slamcmp.reports.data import RunData
 from slamcmp.reports.html import build_report
 
-# The kidnap problem, short: augmented MCL recovers in ~15 steps, plain MCL and the EKF do not.
+# The kidnap problem, short: plain MCL and the EKF do not recover (nothing re-opens a hypothesis).
 SUITE = """
 summary = "report test: localization"
 root_seed = 20261217
@@ -27,7 +27,7 @@ seeds = 2
 [[scenario]]
 name = "kidnap"
 source = "kidnap"
-overrides = { steps = 110 }  # the kidnapping at step 75
+overrides = { steps = 60, "localization.kidnap_step" = 20 }
 
 [[scenario]]
 name = "track"
@@ -124,7 +124,7 @@ def test_a_replay_that_leaves_the_stored_trial_is_refused(run_dir: Path):
     tr = sc.trials[("mcl", sc.seed)]
     scenario = loc._trial_scenario(tr)
     steps = loc.snapshot_steps(scenario)
-    assert steps == (74, 76, 85)  # around the kidnapping at step 75 (115 is past the end)
+    assert steps == (19, 21, 30, 60)  # around the kidnapping at step 20
     assert set(loc._replay(tr, scenario, steps)) == set(steps)
     poses = np.array(tr.run.online_poses, copy=True)
     poses[10, 0] += 1e-12
