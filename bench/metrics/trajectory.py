@@ -520,10 +520,11 @@ def outlier_labels(
         world = landmarks_at(int(starts[e]))
         keys = np.array(sorted(world), dtype=np.int64)
         pos = np.array([world[int(i)] for i in keys], dtype=np.float64).reshape(-1, 2)
-        at = np.searchsorted(keys, gi[rows]) if keys.size else np.zeros(rows.size, np.int64)
-        at = np.minimum(at, max(keys.size - 1, 0))
-        known = keys.size > 0
-        known = np.zeros(rows.size, bool) if not known else keys[at] == gi[rows]
+        if keys.size:
+            at = np.minimum(np.searchsorted(keys, gi[rows]), keys.size - 1)
+            known = keys[at] == gi[rows]
+        else:
+            at, known = np.zeros(rows.size, np.int64), np.zeros(rows.size, bool)
         out[rows[~known]] = True  # gone (vanished) or never there
         rows, at = rows[known], at[known]
         if not rows.size:

@@ -171,9 +171,11 @@ def run_suite(
     _prepare_dir(run_dir, resume=resume, force=force, config=config, versions=versions)
     done = set() if force else store.finished_ids(run_dir)
     todo = [t for t in trials if t["id"] not in done]
-    for t in todo:  # what the data are made from: a worker reuses a scenario only for the same
-        t["data_key"] = hashlib.sha256(json.dumps(
-            config["recipes"][t["scenario"]["name"]], sort_keys=True).encode()).hexdigest()
+    # what the data are made from: a worker reuses a scenario only for the same key
+    data_keys = {name: hashlib.sha256(json.dumps(r, sort_keys=True).encode()).hexdigest()
+                 for name, r in config["recipes"].items()}
+    for t in todo:
+        t["data_key"] = data_keys[t["scenario"]["name"]]
     serial = executor == "serial" or (executor == "process" and jobs == 1)
     # Start the executor before anything is written: a failed start leaves no run directory.
     ex, close = (None, None) if serial or not todo else make_executor(executor, jobs, scheduler)
