@@ -83,6 +83,41 @@ def key_dim(key: int) -> int:
     return 3 if (int(key) >> 56) == _POSE_CHR else 2
 
 
+def root_covariances(tree: gtsam.GaussianBayesTree, keys: Sequence[int]) -> dict[int, FloatArray]:
+    """Marginal covariances of ``keys`` from a Bayes tree whose elimination ordering put them
+    last (``Ordering.ColamdConstrainedLastGaussianFactorGraph``), read from its root clique.
+
+    The root's conditional is R x = d with R upper triangular (unit noise after elimination);
+    for the trailing frontals from position p on, Sigma = (R_pp^T R_pp)^-1 with R_pp = R[p:, p:]
+    (the last block of a block upper-triangular inverse is the inverse of the last block). That
+    is a small dense inverse instead of ``marginalCovariance``'s per-key query (about 8 ms per
+    query on a 50-landmark window). Keys not among the root's trailing frontals fall back on it.
+    """
+    roots = tree.roots()
+    wanted = [int(k) for k in keys]
+    if len(roots) == 1:
+        c = roots[0].conditional()
+        R = np.asarray(c.R())
+        frontals, dims = [], []
+        for q in c.keys():  # the frontals come first; their dimensions add up to R's
+            if sum(dims) >= R.shape[1]:
+                break
+            frontals.append(int(q))
+            dims.append(key_dim(q))
+        pos = {q: i for i, q in enumerate(frontals)}
+        if c.get_model() is None and all(q in pos for q in wanted):
+            start = np.concatenate([[0], np.cumsum(dims)]).astype(int)
+            s0 = start[min(pos[q] for q in wanted)]
+            Rinv = np.linalg.inv(R[s0:, s0:])  # upper triangular, small
+            S = Rinv @ Rinv.T
+            out = {}
+            for q in wanted:
+                a, b = start[pos[q]] - s0, start[pos[q] + 1] - s0
+                out[q] = S[a:b, a:b]
+            return out
+    return {q: tree.marginalCovariance(q) for q in wanted}
+
+
 def linearize(factors: Iterable, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
     """Every factor linearised at ``values`` (a LinearContainerFactor returns its Gaussian
     factor re-expressed at ``values``: the same Jacobian, its right-hand side shifted by the
@@ -228,6 +263,7 @@ __all__ = [
     "linearize",
     "linearize_fej",
     "marginalize",
+    "root_covariances",
     "schur_marginal",
     "separator",
     "touching",

@@ -47,7 +47,6 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-import scipy.sparse
 from gtsam.symbol_shorthand import L, X
 
 from slamcmp import EstimatorError
@@ -59,7 +58,7 @@ from slamcmp.estimators.gtsam_graph import (
     describe_gtsam_error,
     pose_to_numpy,
 )
-from slamcmp.estimators.gtsam_marginal import factor_keys, key_dim, marginalize
+from slamcmp.estimators.gtsam_marginal import factor_keys, key_dim, marginalize, root_covariances
 from slamcmp.estimators.gtsam_results import landmarks_from, world_pose_cov
 from slamcmp.estimators.registry import register
 from slamcmp.validate import enforce, invalid, option
@@ -100,25 +99,17 @@ class SlidingWindowConfig:
 def _fej_gradient(at_fe: np.ndarray, at_current: np.ndarray, n: int) -> FloatArray:
     """A_fe^T (b - b_fe) (n,) from GTSAM's sparseJacobian_ of the same graph linearised at the
     first estimates (A_fe, b_fe) and at the current estimate (b): rows [i, j, s], 1-based,
-    column n + 1 holding b."""
-    A, b_fe = _sparse_system(at_fe, n)
-    _, b = _sparse_system(at_current, n)
-    if b.size != b_fe.size:
-        raise EstimatorError("fej: the two linearisations differ in rows")
-    return A.T @ (b - b_fe)
-
-
-def _sparse_system(triplets: np.ndarray, n: int) -> tuple[scipy.sparse.csr_matrix, FloatArray]:
-    """GTSAM's sparseJacobian_ (rows i, j, s; 1-based; column n + 1 is b) -> (A, b)."""
-    i = triplets[0].astype(np.int64) - 1
-    j = triplets[1].astype(np.int64) - 1
-    v = triplets[2]
-    m = int(i.max()) + 1 if i.size else 0
-    on_b = j == n
-    b = np.zeros(m)
-    b[i[on_b]] = v[on_b]
-    A = scipy.sparse.csr_matrix((v[~on_b], (i[~on_b], j[~on_b])), shape=(m, n))
-    return A, b
+    column n + 1 holding b; entries GTSAM drops as zero are simply absent); summed per column
+    with bincount (no sparse matrix is built)."""
+    i_fe, j_fe, v_fe = at_fe[0].astype(np.int64) - 1, at_fe[1].astype(np.int64) - 1, at_fe[2]
+    i_cu, j_cu, v_cu = at_current[0].astype(np.int64) - 1, at_current[1].astype(np.int64) - 1, \
+        at_current[2]
+    m = int(max(i_fe.max(initial=-1), i_cu.max(initial=-1))) + 1
+    on_b, on_b_fe = j_cu == n, j_fe == n
+    r = (np.bincount(i_cu[on_b], weights=v_cu[on_b], minlength=m)
+         - np.bincount(i_fe[on_b_fe], weights=v_fe[on_b_fe], minlength=m))  # b - b_fe per row
+    a = ~on_b_fe
+    return np.bincount(j_fe[a], weights=v_fe[a] * r[i_fe[a]], minlength=n)
 
 
 def _owner(factor) -> int:
@@ -239,9 +230,10 @@ class SlidingWindowSmoother:
                     break
             cov_of = {}
             if c.compute_covariance:
+                body = root_covariances(tree, last)  # they were eliminated last
                 for j in [k, *leaving]:
                     p = pose_to_numpy(values.atPose2(X(j)))
-                    cov_of[j] = world_pose_cov(p, tree.marginalCovariance(X(j)))
+                    cov_of[j] = world_pose_cov(p, body[X(j)])
         except RuntimeError as exc:
             raise EstimatorError(
                 f"{where}: sliding-window optimisation failed: {describe_gtsam_error(exc)}"

@@ -23,6 +23,7 @@ from slamcmp.estimators.gtsam_marginal import (
     information,
     linearize,
     marginalize,
+    root_covariances,
     schur_marginal,
     separator,
     touching,
@@ -182,6 +183,37 @@ def test_schur_complement_equals_gtsam_elimination(loop):
     np.testing.assert_allclose(theirs.H, ours.H, atol=1e-9 * scale)
     np.testing.assert_allclose(theirs.g, ours.g, atol=1e-9 * max(np.abs(ours.g).max(), 1.0))
     assert np.linalg.eigvalsh(ours.H)[0] > 0.0
+
+
+@pytest.mark.parametrize("n_last", [1, 3])
+def test_root_clique_covariances_equal_gtsam_marginals(loop, n_last):
+    """The per-step covariances read from the root clique (the queried poses eliminated last)
+    equal the Bayes tree's marginalCovariance and the dense inverse of the window's
+    information; a key outside the root falls back on marginalCovariance."""
+    est = SlidingWindowSmoother(SlidingWindowConfig(lag_s=8.0))
+    est.reset(loop.info(), RNG)
+    for step in loop.steps():
+        est.step(step)
+        if step.k == 90:
+            break
+    last = [X(j) for j in list(est.window)[:n_last - 1]] + [X(90)]
+    gfg = est.graph.linearize(est.values)
+    tree = gfg.eliminateMultifrontal(
+        gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(gfg, last))
+    keys = sorted(int(q) for q in est.values.keys())
+    dense = information(gfg, keys)
+    full = np.linalg.inv(dense.H)
+    got = root_covariances(tree, last)
+    assert sorted(got) == sorted(int(q) for q in last)
+    for q in last:
+        ref = tree.marginalCovariance(q)
+        np.testing.assert_allclose(got[int(q)], ref, atol=1e-10 * np.abs(ref).max())
+        idx = dense.indices([int(q)])
+        np.testing.assert_allclose(got[int(q)], full[np.ix_(idx, idx)],
+                                   atol=1e-8 * np.abs(ref).max())
+    far = int(X(list(est.window)[-2]))  # not eliminated last (wherever the ordering put it)
+    mixed = root_covariances(tree, [far])
+    np.testing.assert_allclose(mixed[far], tree.marginalCovariance(far), rtol=1e-12)
 
 
 def test_keeps_every_landmark_and_tracks_like_fixed_lag(loop):
