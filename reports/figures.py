@@ -28,6 +28,7 @@ ESTIMATOR_COLOURS: dict[str, str] = {
     "ekf-loc": "#CC79A7",
     "isam2": "#0072B2",
     "fixed-lag": "#009E73",
+    "sliding-window": "#8C564B",
     "batch": "#56B4E9",
 }
 TRUTH_COLOUR = "#000000"

@@ -160,15 +160,21 @@ def test_window_longer_than_run_equals_converged_isam2_on_the_loop(loop):
     assert a.final.counters["marginalized_poses"] == 0
 
 
+def _window_after(scenario: Scenario, k: int, lag_s: float = 8.0) -> SlidingWindowSmoother:
+    """A sliding window (lag ``lag_s``) that has taken the steps of ``scenario`` up to k."""
+    est = SlidingWindowSmoother(SlidingWindowConfig(lag_s=lag_s))
+    est.reset(scenario.info(), RNG)
+    for step in scenario.steps():
+        est.step(step)
+        if step.k == k:
+            break
+    return est
+
+
 def test_schur_complement_equals_gtsam_elimination(loop):
     """Our dense Schur complement and GTSAM's sparse elimination of the same Markov blanket at
     the same linearisation point give the same marginal (H, g) on the separator."""
-    est = SlidingWindowSmoother(SlidingWindowConfig(lag_s=8.0))
-    est.reset(loop.info(), RNG)
-    for step in loop.steps():
-        est.step(step)
-        if step.k == 60:
-            break
+    est = _window_after(loop, 60)
     factors = [est.graph.at(i) for i in range(est.graph.size()) if est.graph.at(i) is not None]
     elim = [X(j) for j in list(est.window)[:3]]  # three poses at once, prior included
     blanket = touching(factors, elim)
@@ -189,13 +195,8 @@ def test_schur_complement_equals_gtsam_elimination(loop):
 def test_root_clique_covariances_equal_gtsam_marginals(loop, n_last):
     """The per-step covariances read from the root clique (the queried poses eliminated last)
     equal the Bayes tree's marginalCovariance and the dense inverse of the window's
-    information; a key outside the root falls back on marginalCovariance."""
-    est = SlidingWindowSmoother(SlidingWindowConfig(lag_s=8.0))
-    est.reset(loop.info(), RNG)
-    for step in loop.steps():
-        est.step(step)
-        if step.k == 90:
-            break
+    information, for a key anywhere in the tree as well."""
+    est = _window_after(loop, 90)
     last = [X(j) for j in list(est.window)[:n_last - 1]] + [X(90)]
     gfg = est.graph.linearize(est.values)
     tree = gfg.eliminateMultifrontal(

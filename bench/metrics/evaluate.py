@@ -51,6 +51,7 @@ from slamcmp.estimators.base import EstimatorRun
 from slamcmp.geometry import wrap_angle
 from slamcmp.metrics import consistency as cons
 from slamcmp.metrics import trajectory as traj
+from slamcmp.metrics.jumps import online_jumps
 from slamcmp.metrics.localization import localization_rows
 from slamcmp.metrics.loop_closure import closure_summary, closure_table
 from slamcmp.metrics.timing import cost_rows
@@ -294,6 +295,12 @@ def evaluate(
         for metric, (value, unit) in closure_summary(table).items():
             out.add(metric, value, unit, "online")
     out.add("gated_observations", run.n_gated, "count", "online")
+    if run.has_online and scenario.odometry.shape[0] > 0:
+        jumps = online_jumps(run.online_poses, scenario.odometry)
+        if np.any(np.isfinite(jumps)):
+            k = int(np.nanargmax(jumps))
+            out.add("online_jump_max_m", float(jumps[k]), "m", "online")
+            out.add("online_jump_max_step", k + 1, "step", "online")
     if scenario.known_map is not None:  # a localization problem
         localization_rows(out, scenario, run, opt)
     for metric, value, unit, phase in cost_rows(run.step_time_s, run.finish_time_s):
