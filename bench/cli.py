@@ -240,9 +240,10 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 def _add_perf(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("perf", help="print cost figures (not a timed test)")
-    p.add_argument("target", choices=["ekf", "gtsam", "mcl", "grid"])
+    p.add_argument("target", choices=["ekf", "gtsam", "mcl", "grid", "association"])
     p.add_argument("--sizes", help="comma-separated sizes (landmarks for ekf, steps for gtsam, "
-                   "particles for mcl, cell size in cm for grid)")
+                   "particles for mcl, cell size in cm for grid, map landmarks for "
+                   "association)")
     p.add_argument("--repeat", type=int, default=0, help="repetitions per size (0 = automatic)")
     p.set_defaults(func=_cmd_perf)
 
@@ -258,6 +259,10 @@ def _cmd_perf(args: argparse.Namespace) -> int:
         from slamcmp.estimators import ekf_perf
 
         print(ekf_perf.report(sizes=sizes, repeat=args.repeat))
+    elif args.target == "association":
+        from slamcmp.estimators import association_perf
+
+        print(association_perf.report(sizes=sizes, repeat=args.repeat))
     elif args.target == "gtsam":
         from slamcmp.estimators import gtsam_perf
 

@@ -27,7 +27,7 @@ the smoothers from their current estimate and marginals (:mod:`slamcmp.estimator
   completion can be jointly compatible). The paper cuts as soon as the partial hypothesis
   itself fails the joint test; because the chi-square threshold grows with the dimension,
   that may discard a jointly compatible completion. The cuts used here lose nothing: the
-  result equals an exhaustive search (tests/test_association_jcbb.py checks it).
+  result equals an exhaustive search (tests/test_association.py checks it).
 
   Node bound and fallback: at most ``max_nodes`` nodes are expanded per step; when the bound
   is hit the search stops and the step falls back to ``nn`` for every observation (counted as

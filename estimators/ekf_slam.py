@@ -347,7 +347,9 @@ class EKFSLAM:
         if not slots:
             return [], None
         idx = np.concatenate([np.arange(3)] + [np.arange(3 + 2 * s, 5 + 2 * s) for s in slots])
-        P = symmetric_from_lower(self._P[:n, :n])[np.ix_(idx, idx)]
+        # idx ascending (in_range's order): the block of the lower-stored P is lower-stored
+        # too, so only the block is symmetrised (O(view^2), not O(map^2))
+        P = symmetric_from_lower(self._P[np.ix_(idx, idx)])
         return slots, da.prediction(self._x[:3], L[slots], P, self._R)
 
     def _predicted_measurements(self) -> tuple[FloatArray, FloatArray]:

@@ -1,0 +1,126 @@
+"""Cost of data association (``slamcmp perf association``): the EKF's nn and jcbb association
+of one step against the number of landmarks in the map and in view, side by side with the
+EKF's own update of the same observations.
+
+The state: the robot at the origin, ``n_view`` landmarks 1.5..5.5 m away (inside the 8 m
+sensor), the other landmarks 20..60 m away (outside it), a dense positive-definite covariance
+(:func:`slamcmp.estimators.ekf_perf.random_state`'s construction). The observations are the
+in-view landmarks' predicted measurements plus noise of a tenth of the sensor sigmas (every one
+individually and jointly compatible with its own landmark), shuffled.
+
+What the figures show. ``nn`` predicts every mapped landmark (O(map) per step, no range
+pre-filter: its cost grows with the map). ``jcbb`` first keeps the landmarks within sensor
+range (``in_range``) and tests joint compatibility on their block of P (cost grows with the
+landmarks in view and the nodes the search expands). The update is the EKF's sequential
+update of all the observations (O(map^2) per observation). Association is a step's cost on
+top of the update; the ratio columns say how large a share.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from slamcmp import geometry as geo
+from slamcmp.datasets.types import FloatArray, ScenarioInfo, SensorSpec
+from slamcmp.estimators.ekf_perf import blas_threads
+from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
+
+DEFAULT_MAPS = (50, 200, 800)
+DEFAULT_VIEWS = (4, 8, 12)
+
+
+def state(n_map: int, n_view: int, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+    """(x, P): the robot at the origin, n_view landmarks in view, the rest out of range."""
+    if not 0 < n_view <= n_map:
+        raise ValueError(f"need 0 < n_view <= n_map, got {n_view} and {n_map}")
+    a = rng.uniform(-math.pi, math.pi, n_map)
+    r = np.concatenate([rng.uniform(1.5, 5.5, n_view), rng.uniform(20.0, 60.0, n_map - n_view)])
+    # spread the in-view ones over the circle so that no two are ambiguous
+    a[:n_view] = np.linspace(-math.pi, math.pi, n_view, endpoint=False) + rng.uniform(
+        -0.1, 0.1, n_view)
+    x = np.concatenate([[0.0, 0.0, 0.0], np.column_stack([r * np.cos(a), r * np.sin(a)]).ravel()])
+    dim = x.shape[0]
+    B = rng.normal(size=(dim, 8))
+    P = 1e-4 * (B @ B.T / 8.0 + np.eye(dim))
+    return x, P
+
+
+def _ekf(x: FloatArray, P: FloatArray, association: str, sensor: SensorSpec) -> EKFSLAM:
+    n = (x.shape[0] - 3) // 2
+    ekf = EKFSLAM(EKFConfig(association=association, initial_capacity=n + 4))
+    ekf.reset(ScenarioInfo("perf", 0, 1.0, x[:3].copy(), P[:3, :3].copy(), sensor),
+              np.random.default_rng(0))  # the EKF draws nothing from it
+    ekf.set_state(x, P, list(range(n)))
+    return ekf
+
+
+def _median_ms(fn, repeat: int) -> float:
+    fn()  # warm-up
+    t = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        t.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(t))
+
+
+def measure(n_map: int, n_view: int, repeat: int = 0, seed: int = 0) -> dict[str, float]:
+    """ms per step (medians): update, nn, jcbb; and the jcbb nodes expanded and pairs found."""
+    rng = np.random.default_rng(seed)
+    sensor = SensorSpec()
+    x, P = state(n_map, n_view, rng)
+    sd = np.array([sensor.sigma_range, sensor.sigma_bearing])
+    z = np.array([geo.range_bearing(x[:3], x[3 + 2 * s:5 + 2 * s]) for s in range(n_view)])
+    z = z + 0.1 * sd * rng.standard_normal(z.shape)
+    order = rng.permutation(n_view)
+    z, slots = z[order], order
+    reps = repeat or max(5, int(3e5 / (3 + 2 * n_map) ** 2) + 5)
+    nn, jc, up = _ekf(x, P, "nn", sensor), _ekf(x, P, "jcbb", sensor), _ekf(x, P, "known", sensor)
+
+    def update() -> None:
+        xs = up._x  # z = h(x): zero innovation, always accepted, the full update is done
+        up.update([(int(s), geo.range_bearing(xs[:3], xs[3 + 2 * s:5 + 2 * s])) for s in slots])
+
+    out = {
+        "update": _median_ms(update, reps),
+        "nn": _median_ms(lambda: nn._associate(z, None), reps),
+        "jcbb": _median_ms(lambda: jc._associate(z, None), reps),
+    }
+    matched_nn, _ = nn._associate(z, None)
+    before = jc._counters["jcbb_nodes"]
+    matched_jc, _ = jc._associate(z, None)
+    out["jcbb_nodes"] = float(jc._counters["jcbb_nodes"] - before)
+    out["nn_pairs"] = float(len(matched_nn))
+    out["jcbb_pairs"] = float(len(matched_jc))
+    return out
+
+
+def report(sizes: list[int] | None = None, repeat: int = 0,
+           views: tuple[int, ...] = DEFAULT_VIEWS, threads: int = 1) -> str:
+    """The table of ``slamcmp perf association`` (sizes: map landmark counts)."""
+    maps = list(sizes or DEFAULT_MAPS)
+    head = (f"{'map':>5} {'view':>5} {'update':>9} {'nn':>9} {'jcbb':>9} {'nn/upd':>7} "
+            f"{'jcbb/upd':>8} {'nodes':>6} {'pairs nn/jcbb':>14}")
+    with blas_threads(threads) as limited:
+        rows = []
+        for n in maps:
+            for v in views:
+                if v > n:
+                    continue
+                r = measure(n, v, repeat)
+                rows.append(
+                    f"{n:>5} {v:>5} {r['update']:>9.3f} {r['nn']:>9.3f} {r['jcbb']:>9.3f} "
+                    f"{r['nn'] / r['update']:>7.2f} {r['jcbb'] / r['update']:>8.2f} "
+                    f"{int(r['jcbb_nodes']):>6} {int(r['nn_pairs']):>6}/{int(r['jcbb_pairs']):<7}")
+    note = f"BLAS threads: {threads}" if limited else "BLAS threads: library default"
+    lines = [f"EKF data association per step, ms (median; {note}): nn and jcbb against the "
+             "EKF's update of the same observations", head, "-" * len(head), *rows, "",
+             "nn predicts every mapped landmark (grows with the map); jcbb keeps those in "
+             "sensor range first (grows with the view and its search nodes)."]
+    return "\n".join(lines)
+
+
+__all__ = ["DEFAULT_MAPS", "DEFAULT_VIEWS", "measure", "report", "state"]

@@ -1,0 +1,54 @@
+"""`slamcmp perf association`: the state it builds, the table it prints, and the EKF's joint
+prediction it exposed (the in-range block of P, built without symmetrising the whole P)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slamcmp.cli import main
+from slamcmp.datasets.types import ScenarioInfo, SensorSpec
+from slamcmp.estimators import association as da
+from slamcmp.estimators import association_perf as ap
+from slamcmp.estimators.ekf_linalg import symmetric_from_lower
+from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
+
+
+def test_state_has_exactly_the_asked_landmarks_in_view():
+    x, P = ap.state(60, 7, np.random.default_rng(1))
+    L = x[3:].reshape(-1, 2)
+    assert len(da.in_range(x[:3], L, SensorSpec().max_range, 1.0)) == 7
+    assert np.linalg.eigvalsh(P)[0] > 0
+    with pytest.raises(ValueError, match="n_view"):
+        ap.state(5, 6, np.random.default_rng(1))
+
+
+def test_joint_prediction_block_equals_the_block_of_the_symmetrised_covariance():
+    """The EKF stores P's lower triangle; its joint prediction symmetrises only the in-range
+    block. It must equal the same block of the whole symmetrised P, with the upper triangle
+    of the stored P deliberately wrong."""
+    rng = np.random.default_rng(4)
+    x, P = ap.state(40, 6, rng)
+    ekf = EKFSLAM(EKFConfig(association="jcbb"))
+    ekf.reset(ScenarioInfo("t", 0, 1.0, x[:3].copy(), P[:3, :3].copy(), SensorSpec()),
+              np.random.default_rng(0))
+    ekf.set_state(x, P, list(range(40)))
+    n = ekf._n
+    iu = np.triu_indices(n, 1)
+    ekf._P[:n, :n][iu] += 5.0  # stale upper triangle: must not be read
+    slots, pred = ekf._joint_prediction()
+    idx = np.concatenate([np.arange(3)] + [np.arange(3 + 2 * s, 5 + 2 * s) for s in slots])
+    full = symmetric_from_lower(ekf._P[:n, :n])[np.ix_(idx, idx)]
+    assert len(slots) == 6
+    np.testing.assert_array_equal(pred.P, full)  # the same numbers, bit for bit
+
+
+def test_every_observation_is_matched_and_the_table_prints(capsys):
+    r = ap.measure(30, 5, repeat=2)
+    assert r["nn_pairs"] == r["jcbb_pairs"] == 5
+    assert r["jcbb_nodes"] >= 5 and min(r["update"], r["nn"], r["jcbb"]) > 0
+    assert main(["perf", "association", "--sizes", "20", "--repeat", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "nn/upd" in out and "jcbb/upd" in out
+    assert len([ln for ln in out.splitlines() if ln.strip().startswith("20 ")]) == 3
+
