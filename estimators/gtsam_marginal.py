@@ -85,37 +85,54 @@ def key_dim(key: int) -> int:
 
 def root_covariances(tree: gtsam.GaussianBayesTree, keys: Sequence[int]) -> dict[int, FloatArray]:
     """Marginal covariances of ``keys`` from a Bayes tree whose elimination ordering put them
-    last (``Ordering.ColamdConstrainedLastGaussianFactorGraph``), read from its root clique.
-
-    The root's conditional is R x = d with R upper triangular (unit noise after elimination);
-    for the trailing frontals from position p on, Sigma = (R_pp^T R_pp)^-1 with R_pp = R[p:, p:]
-    (the last block of a block upper-triangular inverse is the inverse of the last block). That
-    is a small dense inverse instead of ``marginalCovariance``'s per-key query (about 8 ms per
-    query on a 50-landmark window). Keys not among the root's trailing frontals fall back on it.
-    """
-    roots = tree.roots()
+    last (``Ordering.ColamdConstrainedLastGaussianFactorGraph``), read from its root clique
+    (:func:`root_tail_covariances`); keys it cannot serve fall back on the tree's per-key
+    ``marginalCovariance`` (about 8 ms per query on a 50-landmark window)."""
     wanted = [int(k) for k in keys]
-    if len(roots) == 1:
-        c = roots[0].conditional()
-        R = np.asarray(c.R())
-        frontals, dims = [], []
-        for q in c.keys():  # the frontals come first; their dimensions add up to R's
-            if sum(dims) >= R.shape[1]:
-                break
-            frontals.append(int(q))
-            dims.append(key_dim(q))
-        pos = {q: i for i, q in enumerate(frontals)}
-        if c.get_model() is None and all(q in pos for q in wanted):
-            start = np.concatenate([[0], np.cumsum(dims)]).astype(int)
-            s0 = start[min(pos[q] for q in wanted)]
-            Rinv = np.linalg.inv(R[s0:, s0:])  # upper triangular, small
-            S = Rinv @ Rinv.T
-            out = {}
-            for q in wanted:
-                a, b = start[pos[q]] - s0, start[pos[q] + 1] - s0
-                out[q] = S[a:b, a:b]
-            return out
+    fast = root_tail_covariances(tree, wanted)
+    if fast is not None:
+        return fast
     return {q: tree.marginalCovariance(q) for q in wanted}
+
+
+def root_tail_covariances(tree: gtsam.GaussianBayesTree,
+                          keys: Sequence[int]) -> dict[int, FloatArray] | None:
+    """The marginal covariances of ``keys`` when all are frontals of the tree's single root
+    clique, else None.
+
+    The root's conditional is R x = d with R upper triangular (unit noise after elimination,
+    no parents); for the trailing frontals from position p on, Sigma = (R_pp^T R_pp)^-1 with
+    R_pp = R[p:, p:] (the last block of a block upper-triangular inverse is the inverse of the
+    last block), a small dense inverse. None also when the conditional carries a noise model
+    or its frontal dimensions do not add up to R's width."""
+    roots = tree.roots()
+    if len(roots) != 1:
+        return None
+    c = roots[0].conditional()
+    if c.get_model() is not None:
+        return None
+    R = np.asarray(c.R())
+    frontals, dims = [], []
+    for q in c.keys():  # the frontals come first; their dimensions add up to R's width
+        if sum(dims) >= R.shape[1]:
+            break
+        frontals.append(int(q))
+        dims.append(key_dim(q))
+    if sum(dims) != R.shape[1] or R.shape[0] != R.shape[1]:
+        return None
+    pos = {q: i for i, q in enumerate(frontals)}
+    wanted = [int(k) for k in keys]
+    if not wanted or not all(q in pos for q in wanted):
+        return None
+    start = np.concatenate([[0], np.cumsum(dims)]).astype(int)
+    s0 = start[min(pos[q] for q in wanted)]
+    Rinv = np.linalg.inv(R[s0:, s0:])  # upper triangular, small
+    S = Rinv @ Rinv.T
+    out = {}
+    for q in wanted:
+        a, b = start[pos[q]] - s0, start[pos[q] + 1] - s0
+        out[q] = S[a:b, a:b]
+    return out
 
 
 def linearize(factors: Iterable, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
@@ -264,6 +281,7 @@ __all__ = [
     "linearize_fej",
     "marginalize",
     "root_covariances",
+    "root_tail_covariances",
     "schur_marginal",
     "separator",
     "touching",

@@ -106,6 +106,8 @@ def _fej_gradient(at_fe: np.ndarray, at_current: np.ndarray, n: int) -> FloatArr
         at_current[2]
     m = int(max(i_fe.max(initial=-1), i_cu.max(initial=-1))) + 1
     on_b, on_b_fe = j_cu == n, j_fe == n
+    if i_fe.max(initial=-1) != i_cu.max(initial=-1):
+        raise EstimatorError("fej: the two linearisations differ in rows")
     r = (np.bincount(i_cu[on_b], weights=v_cu[on_b], minlength=m)
          - np.bincount(i_fe[on_b_fe], weights=v_fe[on_b_fe], minlength=m))  # b - b_fe per row
     a = ~on_b_fe

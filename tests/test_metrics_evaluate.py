@@ -225,6 +225,25 @@ def test_perfect_estimate_rows():
         assert isinstance(r["value"], float)
 
 
+def test_online_jump_rows_name_the_largest_move_beyond_odometry_and_its_step():
+    """Dead reckoning moves by the odometry only (no jump); shifting the estimate by (0.3, 0.4)
+    from step 20 on is one jump of 0.5 m at step 20; a batch run has no online rows."""
+    sc = simulate(2)
+    n = sc.n_steps
+    covs = np.tile(np.diag([0.01, 0.04, 0.0025]), (n + 1, 1, 1))
+    dr = compose_many(sc.prior_mean, sc.odometry)
+    on = by_metric(evaluate(sc, hand_run(sc, dr, covs), scenario_name="c", seed=0), "online")
+    assert on["online_jump_max_m"] == pytest.approx(0.0, abs=1e-12)
+    shifted = dr.copy()
+    shifted[20:, :2] += [0.3, 0.4]
+    on = by_metric(evaluate(sc, hand_run(sc, shifted, covs), scenario_name="c", seed=0),
+                   "online")
+    assert on["online_jump_max_m"] == pytest.approx(0.5, abs=1e-12)
+    assert on["online_jump_max_step"] == 20
+    rows = evaluate(sc, hand_run(sc, dr, covs, online=False), scenario_name="c", seed=0)
+    assert not any(r["metric"].startswith("online_jump") for r in rows)
+
+
 def test_known_offset_and_covariance_give_known_ate_and_nees():
     sc = simulate(1)
     n = sc.n_steps

@@ -24,11 +24,16 @@ from slamcmp.estimators.gtsam_marginal import (
     linearize,
     marginalize,
     root_covariances,
+    root_tail_covariances,
     schur_marginal,
     separator,
     touching,
 )
-from slamcmp.estimators.gtsam_sliding_window import SlidingWindowConfig, SlidingWindowSmoother
+from slamcmp.estimators.gtsam_sliding_window import (
+    SlidingWindowConfig,
+    SlidingWindowSmoother,
+    _fej_gradient,
+)
 from slamcmp.validate import OptionError
 
 RNG = np.random.default_rng(0)  # the smoother is deterministic: reset's generator is unused
@@ -195,7 +200,8 @@ def test_schur_complement_equals_gtsam_elimination(loop):
 def test_root_clique_covariances_equal_gtsam_marginals(loop, n_last):
     """The per-step covariances read from the root clique (the queried poses eliminated last)
     equal the Bayes tree's marginalCovariance and the dense inverse of the window's
-    information, for a key anywhere in the tree as well."""
+    information; the root clique serves them (no fallback), and a key outside it is not
+    served from there but by marginalCovariance."""
     est = _window_after(loop, 90)
     last = [X(j) for j in list(est.window)[:n_last - 1]] + [X(90)]
     gfg = est.graph.linearize(est.values)
@@ -204,17 +210,50 @@ def test_root_clique_covariances_equal_gtsam_marginals(loop, n_last):
     keys = sorted(int(q) for q in est.values.keys())
     dense = information(gfg, keys)
     full = np.linalg.inv(dense.H)
+    fast = root_tail_covariances(tree, last)
+    assert fast is not None and sorted(fast) == sorted(int(q) for q in last)
     got = root_covariances(tree, last)
-    assert sorted(got) == sorted(int(q) for q in last)
     for q in last:
         ref = tree.marginalCovariance(q)
+        np.testing.assert_array_equal(got[int(q)], fast[int(q)])
         np.testing.assert_allclose(got[int(q)], ref, atol=1e-10 * np.abs(ref).max())
         idx = dense.indices([int(q)])
         np.testing.assert_allclose(got[int(q)], full[np.ix_(idx, idx)],
                                    atol=1e-8 * np.abs(ref).max())
-    far = int(X(list(est.window)[-2]))  # not eliminated last (wherever the ordering put it)
-    mixed = root_covariances(tree, [far])
-    np.testing.assert_allclose(mixed[far], tree.marginalCovariance(far), rtol=1e-12)
+    in_root = {int(q) for q in tree.roots()[0].conditional().keys()}
+    outside = next(q for q in keys if q not in in_root)
+    assert root_tail_covariances(tree, [outside]) is None
+    idx = dense.indices([outside])
+    np.testing.assert_allclose(root_covariances(tree, [outside])[outside], full[np.ix_(idx, idx)],
+                               atol=1e-8 * np.abs(full[np.ix_(idx, idx)]).max())
+
+
+def test_fej_gradient_equals_the_dense_product(loop):
+    """A_fe^T (b - b_fe) from GTSAM's sparse triplets equals the dense product of the same two
+    linearisations (columns in sorted-key order, as sparseJacobian_ numbers them)."""
+    est = _window_after(loop, 70, lag_s=4.0)
+    v_cu = est.values
+    rng = np.random.default_rng(2)
+    v_fe = gtsam.Values(v_cu)
+    for q in v_cu.keys():  # another linearisation point, tens of centimetres away
+        if gtsam.Symbol(q).chr() == ord("x"):
+            p = v_cu.atPose2(q)
+            v_fe.update(q, gtsam.Pose2(p.x() + rng.normal(0, 0.2), p.y() + rng.normal(0, 0.2),
+                                       p.theta() + rng.normal(0, 0.05)))
+        else:
+            v_fe.update(q, np.asarray(v_cu.atPoint2(q)) + rng.normal(0, 0.2, 2))
+    g_fe, g_cu = est.graph.linearize(v_fe), est.graph.linearize(v_cu)
+    keys = sorted(int(q) for q in v_cu.keys())
+    n = sum(3 if gtsam.Symbol(q).chr() == ord("x") else 2 for q in keys)
+    got = _fej_gradient(g_fe.sparseJacobian_(), g_cu.sparseJacobian_(), n)
+    order = gtsam.Ordering()
+    for q in keys:
+        order.push_back(q)
+    A_fe, b_fe = g_fe.jacobian(order)
+    _, b_cu = g_cu.jacobian(order)
+    want = A_fe.T @ (np.ravel(b_cu) - np.ravel(b_fe))
+    np.testing.assert_allclose(got, want, atol=1e-9 * np.abs(want).max())
+    assert np.abs(want).max() > 1.0  # the two points differ: the test is not trivially zero
 
 
 def test_keeps_every_landmark_and_tracks_like_fixed_lag(loop):
