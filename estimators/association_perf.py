@@ -19,13 +19,12 @@ top of the update; the ratio columns say how large a share.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
 from slamcmp import geometry as geo
 from slamcmp.datasets.types import FloatArray, ScenarioInfo, SensorSpec
-from slamcmp.estimators.ekf_perf import blas_threads
+from slamcmp.estimators.ekf_perf import blas_threads, median_ms
 from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
 
 DEFAULT_MAPS = (50, 200, 800)
@@ -57,16 +56,6 @@ def _ekf(x: FloatArray, P: FloatArray, association: str, sensor: SensorSpec) -> 
     return ekf
 
 
-def _median_ms(fn, repeat: int) -> float:
-    fn()  # warm-up
-    t = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        t.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(t))
-
-
 def measure(n_map: int, n_view: int, repeat: int = 0, seed: int = 0) -> dict[str, float]:
     """ms per step (medians): update, nn, jcbb; and the jcbb nodes expanded and pairs found."""
     rng = np.random.default_rng(seed)
@@ -85,9 +74,9 @@ def measure(n_map: int, n_view: int, repeat: int = 0, seed: int = 0) -> dict[str
         up.update([(int(s), geo.range_bearing(xs[:3], xs[3 + 2 * s:5 + 2 * s])) for s in slots])
 
     out = {
-        "update": _median_ms(update, reps),
-        "nn": _median_ms(lambda: nn._associate(z, None), reps),
-        "jcbb": _median_ms(lambda: jc._associate(z, None), reps),
+        "update": median_ms(update, reps),
+        "nn": median_ms(lambda: nn._associate(z, None), reps),
+        "jcbb": median_ms(lambda: jc._associate(z, None), reps),
     }
     matched_nn, _ = nn._associate(z, None)
     before = jc._counters["jcbb_nodes"]

@@ -149,7 +149,7 @@ def _make_ekf(x: FloatArray, P: FloatArray) -> EKFSLAM:
     return ekf
 
 
-def _time(fn: Callable[[], object], repeat: int, warmup: bool = True) -> float:
+def median_ms(fn: Callable[[], object], repeat: int, warmup: bool = True) -> float:
     """Median wall time of fn() in ms over ``repeat`` calls (after one warm-up call)."""
     if warmup:
         fn()
@@ -186,9 +186,9 @@ def measure(n: int, repeat: int = 0, seed: int = 0) -> dict[str, float]:
         ekf._n_seen.pop()
         ekf._n_missed.pop()
 
-    out["predict"] = _time(lambda: ekf.predict(u, Q), max(reps, 50))
-    out["update"] = _time(update, reps)
-    out["augment"] = _time(augment, max(reps, 50))
+    out["predict"] = median_ms(lambda: ekf.predict(u, Q), max(reps, 50))
+    out["update"] = median_ms(update, reps)
+    out["augment"] = median_ms(augment, max(reps, 50))
 
     dim = x.shape[0]
     Pf = np.asfortranarray(P)
@@ -198,7 +198,7 @@ def measure(n: int, repeat: int = 0, seed: int = 0) -> dict[str, float]:
     def floor() -> None:
         blas.dgemm(-1.0, K, SKt, 1.0, Pf, overwrite_c=True)  # P -= K (S K^T), in place
 
-    out["floor"] = _time(floor, reps)
+    out["floor"] = median_ms(floor, reps)
     return out
 
 
@@ -214,9 +214,9 @@ def measure_naive(n: int, seed: int = 0) -> dict[str, float]:
     big = x.shape[0] > 900  # seconds per call: one untimed-warm-up-free repetition
     nreps, warm = (1, False) if big else (3, True)
     return {
-        "naive_predict": _time(lambda: _naive_predict(x, P, u, Q), nreps, warm),
-        "naive_update": _time(lambda: _naive_update(x, P, 3 + 2 * s, z_obs, R), nreps, warm),
-        "naive_augment": _time(lambda: _naive_augment(x, P, np.array([3.0, 0.4]), R), nreps,
+        "naive_predict": median_ms(lambda: _naive_predict(x, P, u, Q), nreps, warm),
+        "naive_update": median_ms(lambda: _naive_update(x, P, 3 + 2 * s, z_obs, R), nreps, warm),
+        "naive_augment": median_ms(lambda: _naive_augment(x, P, np.array([3.0, 0.4]), R), nreps,
                                warm),
     }
 
