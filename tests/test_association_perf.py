@@ -43,12 +43,21 @@ def test_joint_prediction_block_equals_the_block_of_the_symmetrised_covariance()
     np.testing.assert_array_equal(pred.P, full)  # the same numbers, bit for bit
 
 
-def test_every_observation_is_matched_and_the_table_prints(capsys):
+def test_every_observation_is_matched_and_the_tables_print(capsys, monkeypatch):
     r = ap.measure(30, 5, repeat=2)
     assert r["nn_pairs"] == r["jcbb_pairs"] == 5
     assert r["jcbb_nodes"] >= 5 and min(r["update"], r["nn"], r["jcbb"]) > 0
+    monkeypatch.setattr(ap, "SMOOTHER_MAPS", (20,))
+    monkeypatch.setattr(ap, "SMOOTHER_STEPS", 30)
     assert main(["perf", "association", "--sizes", "20", "--repeat", "2"]) == 0
     out = capsys.readouterr().out
-    assert "nn/upd" in out and "jcbb/upd" in out
+    assert "nn/upd" in out and "jcbb/upd" in out and "front/rest" in out
     assert len([ln for ln in out.splitlines() if ln.strip().startswith("20 ")]) == 3
+    assert len([ln for ln in out.splitlines() if ln.strip().startswith("isam2-")]) == 2
+
+
+def test_smoother_front_end_is_timed_apart_from_the_rest_of_the_step():
+    r = ap.measure_front_end("isam2-jcbb", 20, steps=40)
+    assert r["front"] > 0 and r["rest"] > 0
+    assert r["mapped"] >= 1 and r["candidates"] >= 1
 
