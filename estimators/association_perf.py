@@ -30,9 +30,8 @@ import time
 import numpy as np
 
 from slamcmp import geometry as geo
-from slamcmp.datasets.types import FloatArray, ScenarioInfo, SensorSpec
-from slamcmp.estimators.ekf_perf import blas_threads, median_ms
-from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
+from slamcmp.datasets.types import FloatArray, SensorSpec
+from slamcmp.estimators.ekf_perf import blas_threads, make_ekf, median_ms
 
 DEFAULT_MAPS = (50, 200, 800)
 DEFAULT_VIEWS = (4, 8, 12)
@@ -56,15 +55,6 @@ def state(n_map: int, n_view: int, rng: np.random.Generator) -> tuple[FloatArray
     return x, P
 
 
-def _ekf(x: FloatArray, P: FloatArray, association: str, sensor: SensorSpec) -> EKFSLAM:
-    n = (x.shape[0] - 3) // 2
-    ekf = EKFSLAM(EKFConfig(association=association, initial_capacity=n + 4))
-    ekf.reset(ScenarioInfo("perf", 0, 1.0, x[:3].copy(), P[:3, :3].copy(), sensor),
-              np.random.default_rng(0))  # the EKF draws nothing from it
-    ekf.set_state(x, P, list(range(n)))
-    return ekf
-
-
 def measure(n_map: int, n_view: int, repeat: int = 0, seed: int = 0) -> dict[str, float]:
     """ms per step (medians): update, nn, jcbb; and the jcbb nodes expanded and pairs found."""
     rng = np.random.default_rng(seed)
@@ -76,7 +66,7 @@ def measure(n_map: int, n_view: int, repeat: int = 0, seed: int = 0) -> dict[str
     order = rng.permutation(n_view)
     z, slots = z[order], order
     reps = repeat or max(5, int(3e5 / (3 + 2 * n_map) ** 2) + 5)
-    nn, jc, up = _ekf(x, P, "nn", sensor), _ekf(x, P, "jcbb", sensor), _ekf(x, P, "known", sensor)
+    nn, jc, up = (make_ekf(x, P, association=a) for a in ("nn", "jcbb", "known"))
 
     def update() -> None:
         xs = up._x  # z = h(x): zero innovation, always accepted, the full update is done

@@ -140,12 +140,14 @@ def random_state(n: int, rng: np.random.Generator) -> tuple[FloatArray, FloatArr
     return x, P
 
 
-def _make_ekf(x: FloatArray, P: FloatArray) -> EKFSLAM:
-    ekf = EKFSLAM(EKFConfig(initial_capacity=(x.shape[0] - 3) // 2 + 4))
-    sensor = SensorSpec()
-    info = ScenarioInfo("perf", 0, 1.0, x[:3].copy(), P[:3, :3].copy(), sensor)
+def make_ekf(x: FloatArray, P: FloatArray, **options: object) -> EKFSLAM:
+    """An EKF-SLAM holding state (x, P) (landmarks labelled 0, 1, ...), the default sensor,
+    ``options`` given to its EKFConfig (for example ``association="jcbb"``)."""
+    n = (x.shape[0] - 3) // 2
+    ekf = EKFSLAM(EKFConfig(initial_capacity=n + 4, **options))
+    info = ScenarioInfo("perf", 0, 1.0, x[:3].copy(), P[:3, :3].copy(), SensorSpec())
     ekf.reset(info, np.random.default_rng(0))  # the EKF draws nothing from it
-    ekf.set_state(x, P, list(range((x.shape[0] - 3) // 2)))
+    ekf.set_state(x, P, list(range(n)))
     return ekf
 
 
@@ -165,7 +167,7 @@ def measure(n: int, repeat: int = 0, seed: int = 0) -> dict[str, float]:
     """ms per structured step for n landmarks: keys predict, update, augment, floor."""
     rng = np.random.default_rng(seed)
     x, P = random_state(n, rng)
-    ekf = _make_ekf(x, P)
+    ekf = make_ekf(x, P)
     reps = repeat or max(5, int(2e6 / (3 + 2 * n) ** 2))
     u = np.array([0.5, 0.01, 0.02])
     Q = np.diag([1e-4, 4e-5, 1e-5])

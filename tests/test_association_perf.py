@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from slamcmp.cli import main
-from slamcmp.datasets.types import ScenarioInfo, SensorSpec
+from slamcmp.datasets.types import SensorSpec
 from slamcmp.estimators import association as da
 from slamcmp.estimators import association_perf as ap
 from slamcmp.estimators.ekf_linalg import symmetric_from_lower
-from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
+from slamcmp.estimators.ekf_perf import make_ekf
 
 
 def test_state_has_exactly_the_asked_landmarks_in_view():
@@ -29,10 +29,7 @@ def test_joint_prediction_block_equals_the_block_of_the_symmetrised_covariance()
     of the stored P deliberately wrong."""
     rng = np.random.default_rng(4)
     x, P = ap.state(40, 6, rng)
-    ekf = EKFSLAM(EKFConfig(association="jcbb"))
-    ekf.reset(ScenarioInfo("t", 0, 1.0, x[:3].copy(), P[:3, :3].copy(), SensorSpec()),
-              np.random.default_rng(0))
-    ekf.set_state(x, P, list(range(40)))
+    ekf = make_ekf(x, P, association="jcbb")
     n = ekf._n
     iu = np.triu_indices(n, 1)
     ekf._P[:n, :n][iu] += 5.0  # stale upper triangle: must not be read
