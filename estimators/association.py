@@ -216,7 +216,13 @@ def _innovation(z: FloatArray, zhat: FloatArray) -> FloatArray:
 
 
 class _Search:
-    """The branch-and-bound state of :func:`jcbb` (an explicit stack keeps it iterative)."""
+    """The branch-and-bound state of :func:`jcbb` (an explicit stack keeps it iterative).
+
+    Every individually compatible pairing p = (j, i) has its Jacobian rows H_p and innovation
+    v_p; the joint innovation covariance of all of them, S_all = H_all P H_all^T + blockdiag(R),
+    is computed once (one product), so a hypothesis's S_H is a submatrix of S_all (two
+    pairings of one observation never meet in a hypothesis) and its D2 one small solve.
+    """
 
     def __init__(self, z: FloatArray, pred: Prediction, th: Thresholds, d2: FloatArray,
                  max_nodes: int) -> None:
@@ -224,28 +230,33 @@ class _Search:
         self.m = pred.m
         self.gate_prob = th.gate_prob
         self.max_nodes = max_nodes
-        self.ic = [[i for i in np.argsort(d2[j], kind="stable") if d2[j, i] < th.gate]
+        self.ic = [[int(i) for i in np.argsort(d2[j], kind="stable") if d2[j, i] < th.gate]
                    for j in range(self.n)]
         self.nodes = 0
         self.best: list[tuple[int, int]] = []
         self.best_d2 = 0.0
-        # H and v of every (observation, candidate) pair, with the joint covariance blocks
         m = self.m
-        self.P = pred.P
-        self.R = pred.R
-        self.rows = {(j, i): _row_block(pred.Hr[i], pred.Hl[i], i, m)
-                     for j in range(self.n) for i in self.ic[j]}
-        self.v = {(j, i): _innovation(z[j], pred.zhat[i]) for (j, i) in self.rows}
+        pairs = [(j, i) for j in range(self.n) for i in self.ic[j]]
+        self.row = {p: 2 * a for a, p in enumerate(pairs)}
+        H = np.zeros((2 * len(pairs), 3 + 2 * m))
+        v = np.zeros(2 * len(pairs))
+        for a, (j, i) in enumerate(pairs):
+            H[2 * a:2 * a + 2] = _row_block(pred.Hr[i], pred.Hl[i], i, m)
+            v[2 * a:2 * a + 2] = _innovation(z[j], pred.zhat[i])
+        S = H @ pred.P @ H.T
+        for a in range(len(pairs)):
+            S[2 * a:2 * a + 2, 2 * a:2 * a + 2] += pred.R
+        self.S_all, self.v_all = S, v
         self._limit = [float(chi2.ppf(self.gate_prob, 2 * k)) if k else 0.0
                        for k in range(self.n + 1)]
 
     def d2(self, pairs: list[tuple[int, int]]) -> float:
+        """D2_H of hypothesis ``pairs`` (0 if empty)."""
         if not pairs:
             return 0.0
-        H = np.vstack([self.rows[p] for p in pairs])
-        v = np.concatenate([self.v[p] for p in pairs])
-        S = H @ self.P @ H.T + np.kron(np.eye(len(pairs)), self.R)
-        return float(v @ np.linalg.solve(S, v))
+        idx = np.array([r for p in pairs for r in (self.row[p], self.row[p] + 1)])
+        v = self.v_all[idx]
+        return float(v @ np.linalg.solve(self.S_all[np.ix_(idx, idx)], v))
 
     def better(self, k: int, d2: float) -> bool:
         nb = len(self.best)
@@ -275,7 +286,7 @@ class _Search:
             for i in reversed(self.ic[j]):  # nearest candidate explored first
                 if i in used:
                     continue
-                p = [*pairs, (j, int(i))]
+                p = [*pairs, (j, i)]
                 children.append((j + 1, p, self.d2(p)))
             stack.extend(children)
         return False

@@ -17,7 +17,9 @@ SLAM with stochastic maps). Each step follows the lecture:
    against the chi-square gate; under known association (the dataset ids) the gate still runs
    and its rejections are counted; under unknown association (:mod:`.association`) nearest
    neighbour by d^2 ("nn"), accepted below the gate, a new landmark only beyond a second, larger
-   threshold (Bailey's simulator), or joint compatibility branch and bound ("jcbb");
+   threshold (Bailey's simulator), or joint compatibility branch and bound ("jcbb"); such a
+   new landmark enters the state at its third observation (a tentative landmark until then,
+   :mod:`.tentative`), so a clutter detection does not become a landmark;
 5. estimation: K = P H^T S^-1, x += K v, and the Joseph form
        P' = (I - K H) P (I - K H)^T + K R K^T
    evaluated from the sparse structure of H: W = P H^T is two column blocks of P (O(n)), and
@@ -68,11 +70,12 @@ import scipy.linalg.lapack
 
 from slamcmp import EstimatorError
 from slamcmp import geometry as geo
-from slamcmp.datasets.types import FloatArray, ScenarioInfo, SensorSpec, Step
+from slamcmp.datasets.types import FloatArray, IntArray, ScenarioInfo, SensorSpec, Step
 from slamcmp.estimators import association as da
 from slamcmp.estimators.base import Estimate, StepEstimate
 from slamcmp.estimators.ekf_linalg import sym_rank_update, symmetric_from_lower
 from slamcmp.estimators.registry import register
+from slamcmp.estimators.tentative import TentativeLandmarks
 from slamcmp.validate import enforce, invalid, option
 
 _UPDATES = ("sequential", "stacked")
@@ -94,6 +97,10 @@ class EKFConfig:
     jcbb_max_nodes: the node bound of "jcbb" per step (beyond it the step falls back to "nn",
     counted as jcbb_truncated); candidate_margin: "jcbb" considers the landmarks whose
     estimate lies within max_range + candidate_margin metres of the robot.
+    confirm_hits / confirm_steps: "nn" / "jcbb"; an observation of no mapped landmark is held
+    as a tentative landmark, which enters the map at its confirm_hits-th observation and is
+    discarded when not seen again within confirm_steps steps (1 = every such observation
+    starts a landmark at once; :mod:`slamcmp.estimators.tentative`).
     update: "sequential" (one update per observation) or "stacked" (one update per step).
     map_management: remove landmarks whose credibility c = 1 - exp(-(n_s/a - n_u/b)) falls
     below credibility_min (n_s: matched, n_u: predicted in view but not matched; a =
@@ -118,13 +125,20 @@ class EKFConfig:
     measurement_noise_scale: float = option(1.0, gt=0.0)
     jcbb_max_nodes: int = option(10000, ge=1)
     candidate_margin: float = option(1.0, ge=0.0)
+    confirm_hits: int = option(3, ge=1)
+    confirm_steps: int = option(10, ge=1)
 
     def __post_init__(self) -> None:
         enforce(self)
 
+    @property
+    def holds_tentative(self) -> bool:
+        """True when new landmarks wait for confirmation (unknown association only)."""
+        return self.association != "known" and self.confirm_hits > 1
+
     def check(self) -> None:
         """Rules between options (each option's own range is declared on its field)."""
-        if self.association == "nn" and self.new_landmark_prob <= self.gate_prob:
+        if self.association != "known" and self.new_landmark_prob <= self.gate_prob:
             raise invalid("new_landmark_prob", self.new_landmark_prob,
                           f"must exceed gate_prob ({self.gate_prob})")
 
@@ -184,6 +198,13 @@ class EKFSLAM:
              "duplicate_new"), 0)
         if self.config.association == "jcbb":
             self._counters.update(jcbb_nodes=0, jcbb_truncated=0)
+        self._tentative = None
+        if self.config.holds_tentative:
+            self._tentative = TentativeLandmarks(self.config.confirm_hits,
+                                                 self.config.confirm_steps, self._R,
+                                                 self._thresholds.gate)
+        self._n_fed = 0
+        self._assoc_steps: list[IntArray] = []
         self._on_reset(info)
 
     def step(self, step: Step) -> StepEstimate:
@@ -195,6 +216,8 @@ class EKFSLAM:
         """
         k = int(step.k)
         self._k = k
+        if self._tentative is not None:
+            self._tentative.predict(self._x[:3], step.odometry, step.odometry_cov)
         self.predict(step.odometry, step.odometry_cov)
         z = step.z
         ids = np.asarray(step.landmark_id, dtype=np.int64)
@@ -205,6 +228,11 @@ class EKFSLAM:
         for j, slot in accepted:
             assoc[j] = self._labels[slot]
         seen = {slot for _, slot in accepted}
+        earlier: dict[int, list] = {}
+        if self._tentative is not None:
+            conf = self._tentative.offer(k, self._x[:3], z, new, self._n_fed)
+            new = [j for j, _ in conf]
+            earlier = dict(conf)
         n_new = 0
         for j in new:
             label = int(ids[j]) if self.config.association == "known" else self._next_label
@@ -214,7 +242,12 @@ class EKFSLAM:
             self._next_label = max(self._next_label, label + 1)
             self.augment(label, z[j])
             assoc[j] = label
+            if j in earlier:
+                self._tentative.assign(earlier[j], label)
             n_new += 1
+        self._n_fed += z.shape[0]
+        if self._tentative is not None:
+            self._assoc_steps.append(assoc.copy())
         self._counters["new"] += n_new
         self._counters["gated"] += n_gated
         if self.config.map_management:
@@ -237,10 +270,16 @@ class EKFSLAM:
             covs[s] = symmetric_from_lower(self._P[i:i + 2, i:i + 2])
         counters = {k: float(v) for k, v in self._counters.items()}
         counters["landmarks"] = float(m)
+        assoc = None
+        if self._tentative is not None:
+            counters.update(self._tentative.counters())
+            per_step = (np.concatenate(self._assoc_steps) if self._assoc_steps
+                        else np.zeros(0, dtype=np.int64))
+            assoc = self._tentative.final_associations(per_step)
         return Estimate(
             poses=np.array(self._poses), pose_covs=np.array(self._covs),
             landmark_ids=np.array(self._labels, dtype=np.int64), landmarks=lm,
-            landmark_covs=covs, counters=counters,
+            landmark_covs=covs, counters=counters, associations=assoc,
         )
 
     def trajectory(self) -> FloatArray:

@@ -214,7 +214,6 @@ class BatchLM:
         self.dead_reckoning: list[FloatArray] = [np.asarray(info.prior_mean, dtype=np.float64)]
         self.steps: list[Step] = []
         self._given = None
-        self.assoc: list[np.ndarray] = []
         self.inner = None
         if self.config.uses_front_end:
             from slamcmp.estimators.gtsam_isam2 import ISAM2Config, ISAM2Smoother
@@ -234,10 +233,8 @@ class BatchLM:
         if self.inner is not None:
             se = self.inner.step(step)
             self.dead_reckoning.append(geo.compose(self.dead_reckoning[-1], step.odometry))
-            self.assoc.append(se.associations)
             return dataclasses.replace(se, pose=None, pose_cov=None)
         sf = self.builder.add_step(step, self.dead_reckoning[-1])
-        self.assoc.append(sf.associations)
         self.values.insert(sf.values)
         self.dead_reckoning.append(sf.pose_guess)
         if self.config.init == "isam2":
@@ -294,7 +291,7 @@ class BatchLM:
             "converged": float(res.iterations < self.config.max_iterations),
         }
         if self.inner is not None:
-            counters.update({k: float(v) for k, v in self.inner.front_counts.items()})
+            counters.update(self.inner.front_counters())
         return final_estimate(self.builder, res.values, marginal_cov, counters)
 
     def _finish_gnc(self, initial: gtsam.Values) -> Estimate:
@@ -322,8 +319,7 @@ class BatchLM:
                 kept.add(graph.at(i))
         if not np.all(np.isfinite(poses_from(values, self.builder.k, "finish"))):
             raise EstimatorError("finish: GNC returned non-finite poses")
-        assoc = np.concatenate(self.assoc) if self.assoc else np.zeros(0, dtype=np.int64)
-        assoc = assoc.astype(np.int64).copy()
+        assoc = self.builder.associations()
         for f, row, _ in obs:
             if f in outlier:
                 assoc[row] = -1
@@ -332,7 +328,7 @@ class BatchLM:
         counters = {"gnc_outliers": float(len(outlier)),
                     "final_error": float(kept.error(values))}
         if self.inner is not None:
-            counters.update({k: float(v) for k, v in self.inner.front_counts.items()})
+            counters.update(self.inner.front_counters())
         est = final_estimate(self.builder, values, marginal_cov, counters, graph=kept)
         return dataclasses.replace(est, associations=assoc)
 

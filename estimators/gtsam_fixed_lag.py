@@ -135,13 +135,13 @@ class FixedLagSmoother:
     def step(self, step: Step) -> StepEstimate:
         k = int(step.k)
         where = f"step {k}"
-        labels, n_gated = None, 0
+        labels, n_gated, earlier = None, 0, ()
         if self.front is not None:
             d = self.front.decide(step, self.smoother.getISAM2(), self.last_pose,
-                                  self.builder.landmarks, where)
-            labels, n_gated = d.labels, d.n_gated
+                                  self.builder.landmarks, where, oldest=self.oldest)
+            labels, n_gated, earlier = d.labels, d.n_gated, d.earlier
             self.n_front_gated += n_gated
-        sf = self.builder.add_step(step, self.last_pose, labels)
+        sf = self.builder.add_step(step, self.last_pose, labels, earlier)
         t = k * self.dt
         stamps = {X(k): t}
         for j in self.builder.landmarks:  # re-stamp every landmark: never marginalised
@@ -216,6 +216,7 @@ class FixedLagSmoother:
         )
         if self.front is not None:
             c["gated"] = float(self.n_front_gated)
+            c.update(self.front.counters())
         return Estimate(
             poses=poses,
             pose_covs=covs if cov else None,
@@ -223,6 +224,7 @@ class FixedLagSmoother:
             landmarks=lms,
             landmark_covs=lcovs,
             counters=c,
+            associations=self.builder.associations(),
         )
 
 

@@ -19,7 +19,10 @@ The prediction a decision is made against (:class:`FrontEnd`), at step k before 
 
 With ``association = "known"`` and no gate the front end is not used at all (the graph is the
 one built from the dataset ids, bit for bit). Under "nn" / "jcbb" the ids, clutter included,
-are never read: a new landmark gets the next internal label 0, 1, ...
+are never read: a new landmark gets the next internal label 0, 1, ... once it is confirmed
+(``confirm_hits`` observations, :mod:`slamcmp.estimators.tentative`, the EKF's own scheme); its
+earlier observations then become factors on the poses they were made at
+(``StepDecision.earlier``).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from slamcmp import geometry as geo
 from slamcmp.datasets.types import FloatArray, IntArray, ScenarioInfo, Step
 from slamcmp.estimators import association as da
 from slamcmp.estimators.gtsam_graph import describe_gtsam_error
+from slamcmp.estimators.tentative import Held, TentativeLandmarks
 from slamcmp.validate import invalid, option
 
 ROBUST_LOSSES = ("none", "huber", "cauchy", "dcs", "geman-mcclure")
@@ -55,7 +59,8 @@ class FrontEndOptions:
     threshold for a new landmark (must exceed gate_prob); jcbb_max_nodes: JCBB's node bound
     per step; candidate_margin (m): candidates lie within max_range + margin of the predicted
     pose; robust_loss / robust_param: the M-estimator on every landmark factor and its
-    constant (0 = :data:`ROBUST_DEFAULTS`).
+    constant (0 = :data:`ROBUST_DEFAULTS`); confirm_hits / confirm_steps: "nn" / "jcbb"
+    tentative landmarks (:mod:`slamcmp.estimators.tentative`; 1 = none).
     """
 
     association: str = option("known", choices=da.METHODS)
@@ -66,6 +71,8 @@ class FrontEndOptions:
     candidate_margin: float = option(1.0, ge=0.0)
     robust_loss: str = option("none", choices=ROBUST_LOSSES)
     robust_param: float = option(0.0, ge=0.0)
+    confirm_hits: int = option(3, ge=1)
+    confirm_steps: int = option(10, ge=1)
 
     def check(self) -> None:
         if self.association != "known" and self.new_landmark_prob <= self.gate_prob:
@@ -76,6 +83,11 @@ class FrontEndOptions:
     def uses_front_end(self) -> bool:
         """True when observations are associated or gated against a prediction."""
         return self.association != "known" or self.gate
+
+    @property
+    def holds_tentative(self) -> bool:
+        """True when new landmarks wait for confirmation (unknown association only)."""
+        return self.association != "known" and self.confirm_hits > 1
 
 
 def robust_noise(options: FrontEndOptions, base):
@@ -98,14 +110,17 @@ def _frame(theta: float) -> FloatArray:
 
 @dataclass(frozen=True)
 class StepDecision:
-    """The front end's decision for one step: labels (m,) per observation (-1 = rejected or
-    dropped), n_gated (rejected by the gate / ambiguous) and JCBB's counts."""
+    """The front end's decision for one step: labels (m,) per observation (-1 = rejected,
+    dropped or held as tentative), n_gated (rejected by the gate / ambiguous), JCBB's counts,
+    and earlier: (label, held observation) of every landmark confirmed at this step, for
+    factors on the earlier poses."""
 
     labels: IntArray
     n_gated: int
     n_ambiguous: int = 0
     jcbb_nodes: int = 0
     jcbb_truncated: int = 0
+    earlier: tuple[tuple[int, Held], ...] = ()
 
 
 class FrontEnd:
@@ -117,14 +132,32 @@ class FrontEnd:
         self.R = np.asarray(info.sensor.R, dtype=np.float64)
         self.th = da.Thresholds(options.gate_prob, options.new_landmark_prob)
         self.next_label = 0
+        self.n_fed = 0
+        self.tentative = None
+        if options.holds_tentative:
+            self.tentative = TentativeLandmarks(options.confirm_hits, options.confirm_steps,
+                                                self.R, self.th.gate)
+
+    def counters(self) -> dict[str, float]:
+        """The tentative landmarks' counts ({} without them)."""
+        return {} if self.tentative is None else self.tentative.counters()
 
     def decide(self, step: Step, solver, prev_pose: FloatArray, landmarks: dict[int, int],
-               where: str) -> StepDecision:
+               where: str, oldest: int = 0) -> StepDecision:
         """Labels of step k's observations. ``solver``: an ISAM2 (estimate and joint
         marginals of the graph so far, X(k-1) its latest pose); ``landmarks``: the labels
-        already in the graph."""
+        already in the graph; oldest: the oldest pose still in the solver (earlier held
+        observations of a confirmed landmark are dropped)."""
         z = np.column_stack([np.asarray(step.range, dtype=np.float64),
                              np.asarray(step.bearing, dtype=np.float64)]).reshape(-1, 2)
+        row0 = self.n_fed
+        self.n_fed += z.shape[0]
+        if self.tentative is not None:
+            self.tentative.predict(prev_pose, step.odometry, step.odometry_cov)
+        return self._decide(step, z, solver, prev_pose, landmarks, where, row0, oldest)
+
+    def _decide(self, step: Step, z: FloatArray, solver, prev_pose: FloatArray,
+                landmarks: dict[int, int], where: str, row0: int, oldest: int) -> StepDecision:
         n = z.shape[0]
         labels = np.full(n, -1, dtype=np.int64)
         opt = self.options
@@ -152,11 +185,20 @@ class FrontEnd:
         d = da.associate(opt.association, z, pred, self.th, opt.jcbb_max_nodes)
         for j, c in d.matched:
             labels[j] = cand[c]
-        for j in d.new:
+        new, earlier = list(d.new), {}
+        if self.tentative is not None:
+            conf = self.tentative.offer(int(step.k), guess, z, new, row0)
+            new, earlier = [j for j, _ in conf], dict(conf)
+        past: list[tuple[int, Held]] = []
+        for j in new:
             labels[j] = self.next_label
+            if j in earlier:
+                held = [h for h in earlier[j] if h.k >= oldest]
+                self.tentative.assign(held, self.next_label)
+                past.extend((self.next_label, h) for h in held)
             self.next_label += 1
         return StepDecision(labels, len(d.ambiguous), len(d.ambiguous), d.nodes,
-                            int(d.truncated))
+                            int(d.truncated), tuple(past))
 
     def _candidates(self, solver, guess: FloatArray, landmarks: dict[int, int],
                     where: str) -> list[int]:

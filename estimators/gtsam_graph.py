@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import gtsam
@@ -43,6 +43,7 @@ from slamcmp import EstimatorError
 from slamcmp import geometry as geo
 from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, IntArray, ScenarioInfo, Step
 from slamcmp.estimators.base import StepEstimate
+from slamcmp.estimators.tentative import Held
 
 # --------------------------------------------------------------------------------------------
 # noise checks, key names, GTSAM's errors
@@ -202,11 +203,14 @@ class GraphBuilder:
         return g, v
 
     def add_step(self, step: Step, prev_pose: FloatArray,
-                 labels: IntArray | None = None) -> StepFactors:
+                 labels: IntArray | None = None,
+                 earlier: Sequence[tuple[int, Held]] = ()) -> StepFactors:
         """Factors and values of step k; X(k) is initialised at prev_pose (+) u_k.
 
         labels (m,): the landmark label of each observation (-1 = not used), decided by a
-        front end; None: the dataset ids (known association, id -1 = spurious).
+        front end; None: the dataset ids (known association, id -1 = spurious). earlier:
+        (label, held observation) of the landmarks a front end confirmed at this step (each
+        label among this step's labels): one factor X(k_i) -> L(label) per held observation.
         Raises EstimatorError (naming step k and the observation) on bad input, before any
         factor is built.
         """
@@ -258,12 +262,27 @@ class GraphBuilder:
                 self.landmarks[j] = k
                 v.insert(L(j), geo.landmark_from_range_bearing(guess, [rng[i], brg[i]]))
                 new.append(j)
+        for j, h in earlier:
+            if j not in new:
+                raise EstimatorError(f"{where}earlier observation of l{j}, which is not new")
+            r, b = float(h.z[0]), float(h.z[1])
+            self.observation_factors.append((self.graph.size() + g.size(), h.row, j))
+            g.add(observation_factor(h.k, j, r, b, self.noise))
+            self.max_range[j] = max(self.max_range[j], r)
         self.graph.push_back(g)
         self.n_fed += ids.size
         self.k = k
         self.n_odometry += 1
-        self.n_observations += int(np.count_nonzero(assoc >= 0))
+        self.n_observations += int(np.count_nonzero(assoc >= 0)) + len(earlier)
         return StepFactors(g, v, guess, assoc, new)
+
+    def associations(self) -> IntArray:
+        """(K,) the label of every observation fed so far (the rows of the scenario's
+        observation table) as the graph uses it, -1 where it has no factor."""
+        out = np.full(self.n_fed, -1, dtype=np.int64)
+        for _, row, label in self.observation_factors:
+            out[row] = label
+        return out
 
     def step_estimate(
         self, k: int, sf: StepFactors, pose: FloatArray | None, cov: FloatArray | None,

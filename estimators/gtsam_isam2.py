@@ -128,14 +128,15 @@ class ISAM2Smoother:
 
     def step(self, step: Step) -> StepEstimate:
         where = f"step {step.k}"
-        labels, n_gated = None, 0
+        labels, n_gated, earlier = None, 0, ()
         if self.front is not None:
             d = self.front.decide(step, self.isam, self.last_pose, self.builder.landmarks, where)
             labels, n_gated = d.labels, d.n_gated
             self.front_counts["gated"] += d.n_gated
             self.front_counts["jcbb_nodes"] += d.jcbb_nodes
             self.front_counts["jcbb_truncated"] += d.jcbb_truncated
-        sf = self.builder.add_step(step, self.last_pose, labels)
+            earlier = d.earlier
+        sf = self.builder.add_step(step, self.last_pose, labels, earlier)
         self._update(sf.factors, sf.values, where)
         for _ in range(int(self.config.step_updates) - 1):
             self._update(gtsam.NonlinearFactorGraph(), gtsam.Values(), where)
@@ -157,6 +158,15 @@ class ISAM2Smoother:
                 f"finish: iSAM2 estimate failed: {describe_gtsam_error(exc)}"
             ) from exc
 
+    def front_counters(self) -> dict[str, float]:
+        """The front end's counts: gated, JCBB's nodes and truncations, tentative landmarks
+        ({} without a front end)."""
+        if self.front is None:
+            return {}
+        c = {k: float(v) for k, v in self.front_counts.items()}
+        c.update(self.front.counters())
+        return c
+
     def finish(self) -> Estimate:
         values = self.best_values()
         counters = {
@@ -164,8 +174,7 @@ class ISAM2Smoother:
             "relinearized_variables": float(self.relinearized),
             "reeliminated_variables": float(self.reeliminated),
         }
-        if self.front is not None:
-            counters.update({k: float(v) for k, v in self.front_counts.items()})
+        counters.update(self.front_counters())
         return final_estimate(self.builder, values, self.isam.marginalCovariance, counters)
 
 

@@ -153,7 +153,8 @@ def final_estimate(
     """The final Estimate of a smoother whose ``values`` hold every pose and landmark the
     builder added: poses, landmarks, their marginals (None when ``marginal_cov`` is None),
     the builder's counters, ``chi2`` at ``values`` (over ``graph``, default the builder's
-    whole graph) and the smoother's ``counters``."""
+    whole graph), the smoother's ``counters`` and the final association of every observation
+    (:meth:`GraphBuilder.associations`)."""
     poses = poses_from(values, builder.k, where)
     ids = sorted(builder.landmarks)
     lms = landmarks_from(values, ids, where)
@@ -172,6 +173,7 @@ def final_estimate(
         landmarks=lms,
         landmark_covs=lc,
         counters=c,
+        associations=builder.associations(),
     )
 
 

@@ -116,6 +116,8 @@ def build_report(run_dir: Path, jobs: int | None = None) -> Path:
             FigureSink(out, workers=workers if workers > 1 else 0) as sink:
         sections = [_scenario_section(data, sink, sc) for sc in scenarios]
         sweeps = scaling(data, sink)
+        robustness = stress_section(stress_tables(data.metrics, data.manifest,
+                                                  data.confidence), sink)
         localization = localization_section(data, sink, scenarios)
     ctx = {
         "title": f"slamcmp report: {data.manifest.get('suite', '?')}",
@@ -126,8 +128,7 @@ def build_report(run_dir: Path, jobs: int | None = None) -> Path:
         "failures": failed_trials(run_dir, data.trials),
         "scenarios": sections,
         "scaling": sweeps,
-        "robustness": stress_section(stress_tables(data.metrics, data.manifest,
-                                                   data.confidence)),
+        "robustness": robustness,
         "localization": localization,
         "figures": sink.figures,
         "has_metrics": (run_dir / "metrics.csv").exists(),

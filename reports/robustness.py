@@ -21,10 +21,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from slamcmp.reports import figures as F
 from slamcmp.reports.data import STRESS_PARAMS as STRESS
-from slamcmp.reports.data import per_seed_index, sweeps
+from slamcmp.reports.data import Figure, per_seed_index, sweeps
+from slamcmp.reports.layout import FigureSink, figure_legend
 from slamcmp.reports.stats import CONFIDENCE, paired, rank
-from slamcmp.reports.text import fmt
+from slamcmp.reports.text import fmt, slug
 
 #: The metrics of the table: (metric name, phase, column label).
 COLUMNS = (
@@ -35,6 +37,7 @@ COLUMNS = (
     ("outliers_accepted_frac", "final", "outliers accepted"),
 )
 ATE = "ate_trans_rmse_m"
+NEES = "nees_pose_mean"
 HOLD = 1.2  # "holds up": mean ATE at every level within 20% of the lowest level's
 
 
@@ -116,9 +119,42 @@ def stress_tables(metrics: pd.DataFrame, manifest: dict[str, Any],
     return out
 
 
-def stress_section(tables: list[StressTable]) -> list[dict[str, Any]]:
-    """The template's rows: per table {"group", "what", "param", "head", "rows", "sentences"},
-    each row [estimator, then per level the COLUMNS values as text]."""
+def stress_figure(t: StressTable, sink: FigureSink) -> Figure:
+    """ATE (left) and pose ANEES (right, with its expected value 3) against the stress level,
+    one line per estimator: the means over seeds of the table."""
+    fig = F.new_figure(10.0, 4.8)
+    axes = np.array(fig.subplots(1, 2, sharex=True))
+    ax_ate, ax_nees = axes
+    x = np.arange(len(t.levels), dtype=np.float64)
+    for i, e in enumerate(t.estimators):
+        style = F.line_style(e)
+        for ax, metric in ((ax_ate, ATE), (ax_nees, NEES)):
+            F.plot_series_on_axes(ax, x, t.values[metric][i], F.estimator_colour(e), e,
+                                  **{**style, "n_markers": len(t.levels)})
+    ax_nees.axhline(3.0, color="k", lw=0.8, ls=":", label="expected (3)", zorder=1)
+    for ax, metric in ((ax_ate, ATE), (ax_nees, NEES)):
+        F.use_log_if_spans_decades(ax, t.values[metric], decades=1.0)
+        ax.set_xticks(x, [f"{lv:g}" for lv in t.levels])
+        ax.set_xlim(-0.25, len(t.levels) - 0.75)
+        ax.set_xlabel(f"{STRESS[t.param]} ({t.param})")
+    ax_ate.set_ylabel("ATE RMSE, final [m]")
+    ax_nees.set_ylabel("pose ANEES, final")
+    ax_ate.set_title("error")
+    ax_nees.set_title("consistency")
+    figure_legend(fig, axes, list(t.estimators))
+    return sink.save(fig, f"robustness_{slug(t.group)}.png",
+                     f"ATE and ANEES under {STRESS[t.param]}",
+                     f"Means over seeds of the final ATE RMSE (left) and the final pose ANEES "
+                     f"(right; 3 for a consistent estimator) of every estimator at each level "
+                     f"of the sweep {t.group} ({t.param}). A log scale where the values span "
+                     f"more than a decade.")
+
+
+def stress_section(tables: list[StressTable], sink: FigureSink | None = None
+                   ) -> list[dict[str, Any]]:
+    """The template's rows: per table {"group", "what", "param", "head", "rows", "sentences",
+    "figure"} (figure None without a sink), each row [estimator, then per level the COLUMNS
+    values as text]."""
     out = []
     for t in tables:
         cols = [c for c in COLUMNS if np.isfinite(t.values[c[0]]).any()]  # drop empty ones
@@ -134,8 +170,10 @@ def stress_section(tables: list[StressTable]) -> list[dict[str, Any]]:
                     cells.append(fmt(x) if math.isfinite(x) else "\u2014")
             rows.append(cells)
         out.append({"group": t.group, "what": STRESS[t.param], "param": t.param,
-                    "head": head, "rows": rows, "sentences": list(t.sentences)})
+                    "head": head, "rows": rows, "sentences": list(t.sentences),
+                    "figure": stress_figure(t, sink) if sink is not None else None})
     return out
 
 
-__all__ = ["COLUMNS", "STRESS", "StressTable", "stress_section", "stress_tables"]
+__all__ = ["COLUMNS", "STRESS", "StressTable", "stress_figure", "stress_section",
+           "stress_tables"]

@@ -114,6 +114,29 @@ def test_jcbb_equals_exhaustive_search_on_random_small_cases():
     assert n_nontrivial >= 60  # the comparison is not decided by empty hypotheses
 
 
+def test_jcbb_search_d2_equals_the_full_joint_d2():
+    """The search takes each hypothesis's S_H out of the one joint covariance of every
+    compatible pairing; its D2 equals the full stacked solve (1e-9)."""
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(40):
+        n, m = int(rng.integers(2, 7)), int(rng.integers(2, 9))
+        z, pred = _random_case(rng, n, m)
+        d2 = da.individual_d2(z, pred)
+        search = da._Search(z, pred, da.Thresholds(0.9999999, 0.99999999), d2, 10)
+        used, pairs = set(), []
+        for j in rng.permutation(n):
+            free = [i for i in search.ic[j] if i not in used]
+            if free:
+                i = int(rng.choice(free))
+                used.add(i)
+                pairs.append((int(j), i))
+        for a in range(1, len(pairs) + 1):
+            assert search.d2(pairs[:a]) == pytest.approx(_joint(z, pred, pairs[:a]), rel=1e-9)
+            checked += 1
+    assert checked >= 80
+
+
 def test_jcbb_node_bound_falls_back_to_nearest_neighbour():
     rng = np.random.default_rng(3)
     z, pred = _random_case(rng, 5, 6)

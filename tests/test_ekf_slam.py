@@ -330,7 +330,7 @@ def test_unknown_association_precision_and_recall_on_a_clean_dataset():
     run = run_estimator(EKFSLAM(EKFConfig(association="nn")), sc)
     assert run.ok
     truth = sc.observations.landmark_id
-    labels = run.associations
+    labels = run.final_associations  # the held first sightings relabelled
     # each internal label stands for the dataset id it was most often matched with
     label_to_id = {}
     for lab in np.unique(labels[labels >= 0]):

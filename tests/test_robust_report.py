@@ -67,3 +67,35 @@ def test_no_claim_within_the_seed_spread():
                               "beyond the seed spread of isam2.")
     assert not any("degrades" in s for s in t.sentences)
     assert stress_tables(_rows(noisy), {"config": {}}) == []  # no sweep: no section
+
+
+class _KeepSink:
+    """A FigureSink stand-in that keeps the figure object instead of writing it."""
+
+    def __init__(self) -> None:
+        self.saved = []
+
+    def save(self, fig, name, title, caption):
+        from slamcmp.reports.data import Figure
+
+        self.saved.append((fig, name))
+        return Figure(name, title, caption)
+
+
+def test_stress_figure_draws_the_table_means_per_estimator():
+    rows = _rows(SEPARATED)
+    nees = rows[rows.seed != "all"].assign(metric="nees_pose_mean", unit="1")
+    nees["value"] = nees["value"] * 30  # ANEES values of their own
+    (t,) = stress_tables(pd.concat([rows, nees]), MANIFEST)
+    sink = _KeepSink()
+    (s,) = stress_section([t], sink)
+    (fig, name), = sink.saved
+    assert name.startswith("robustness_clutter") and s["figure"].file == name
+    ax_ate, ax_nees = fig.axes
+    for ax, metric in ((ax_ate, "ate_trans_rmse_m"), (ax_nees, "nees_pose_mean")):
+        lines = {ln.get_label(): ln for ln in ax.get_lines()}
+        for i, e in enumerate(t.estimators):
+            np.testing.assert_allclose(lines[e].get_ydata(), t.values[metric][i])
+            np.testing.assert_allclose(lines[e].get_xdata(), [0, 1])
+        assert [tk.get_text() for tk in ax.get_xticklabels()] == ["0.5", "2"]
+    assert "expected (3)" in {ln.get_label() for ln in ax_nees.get_lines()}
