@@ -109,8 +109,12 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         "processes, store each finished trial atomically, write metrics.csv and the report.",
     )
     p.add_argument(
-        "suite", nargs="?", default="quick", help="suite name or SUITE.toml (default quick)"
+        "suite", nargs="?", default=None, help="suite name or SUITE.toml (default quick)"
     )
+    p.add_argument("--data", type=Path, metavar="PATH",
+                   help="instead of a suite: run every SLAM estimator (or those of --estimator) "
+                   "on recorded data, a dataset folder, a .g2o file or a GTSAM text file "
+                   "(run directory default: results/data-<name>)")
     p.add_argument("--scenario", action="append", help="only this scenario (repeatable)")
     p.add_argument("--estimator", action="append", help="only this estimator (repeatable)")
     p.add_argument("--seeds", type=int, help="number of seeds (overrides the suite)")
@@ -136,10 +140,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"--seeds must be at least 1, got {args.seeds}")
     if args.jobs < 0:
         raise UsageError(f"--jobs must be at least 0, got {args.jobs}")
+    suite = args.suite if args.suite is not None else "quick"
+    if args.data is not None:
+        if args.suite is not None:
+            raise UsageError(f"give a suite ({args.suite}) or --data, not both")
+        if args.scenario:
+            raise UsageError("--scenario has no effect with --data (its one scenario is the data)")
+        suite = runner.data_suite(args.data, args.estimator)
     result = runner.run_suite(
-        args.suite,
+        suite,
         scenarios=args.scenario,
-        estimators=args.estimator,
+        estimators=None if args.data is not None else args.estimator,
         seeds=args.seeds,
         jobs=args.jobs or (os.cpu_count() or 1),
         out=args.out,

@@ -12,6 +12,11 @@ the same way)::
     source = "loop"             # catalogue name, or a recipe .toml (relative to the suite file)
     overrides = { steps = 600 } # optional recipe overrides, dotted keys
 
+    [[scenario]]                # recorded data: data:mrclam, data:victoria, or a path
+    name = "mine"               # (relative to the suite file): a dataset folder ("./mine",
+    source = "./mine"           # or a bare name when mine/scenario.json is beside the suite),
+                                # a .g2o file, or a GTSAM text file; no overrides
+
     [[sweep]]                   # optional: expands into one scenario per value
     name = "loop-lm"            # labels become loop-lm-25, loop-lm-50, ...
     source = "loop"
@@ -160,6 +165,11 @@ def load_suite(name_or_path: str | Path) -> Suite:
     )
 
 
+#: Sources with these endings are files, resolved relative to the suite file: a recipe, a g2o
+#: file, a GTSAM text file (slamcmp.datasets.catalogue.is_path_source).
+_PATH_SUFFIXES = (".toml", ".g2o", ".txt", ".graph")
+
+
 def parse_suite(text: str, *, name: str, where: str, base: Path | None) -> Suite:
     """Parse a suite's TOML text. Checks the structure only: the estimators' kinds and options
     are checked by :func:`check_estimators` (it imports the estimator modules, gtsam included,
@@ -176,7 +186,11 @@ def parse_suite(text: str, *, name: str, where: str, base: Path | None) -> Suite
             raise InputError(
                 f"{w}: source must be a catalogue name or a recipe path, got {value!r}"
             )
-        if value.endswith(".toml") and base is not None and not Path(value).is_absolute():
+        if base is None or Path(value).is_absolute() or value.startswith("data:"):
+            return value
+        if value.endswith(_PATH_SUFFIXES) or "/" in value or "\\" in value:
+            return str((base / value).resolve())  # a recipe or data on disk, by the suite
+        if (base / value / "scenario.json").is_file():  # a dataset folder beside the suite
             return str((base / value).resolve())
         return value
 

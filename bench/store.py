@@ -332,6 +332,11 @@ def load_manifest(run_dir: Path) -> dict[str, Any]:
     path = Path(run_dir) / "manifest.json"
     if not Path(run_dir).is_dir():
         raise InputError(f"{run_dir}: run directory not found")
+    if not path.exists():
+        if (Path(run_dir) / "scenario.json").exists():
+            raise InputError(f"{run_dir} is a dataset folder, not a run directory (run it with "
+                             f"`slamcmp run --data {run_dir}`)")
+        raise InputError(f"{run_dir} is not a run directory (no manifest.json)")
     manifest = read_json(path)
     if not isinstance(manifest, dict):
         raise InputError(f"{path}: expected a JSON object, got {type(manifest).__name__}")

@@ -6,8 +6,12 @@ seed, trial)`` simulates a catalogue name or a recipe file with the generator
 ``Generator(PCG64(SeedSequence(seed, spawn_key=(trial,))))``, so any trial of a sweep can be
 re-run alone.
 
-Recorded data sources are named ``data:<name>`` (:func:`data_sources`). They carry no
-randomness: every seed and trial gives the same data, so suites use them with seeds = 1.
+Recorded data sources are named ``data:<name>`` (:func:`data_sources`), or are a path
+(:func:`is_path_source`): a dataset folder (docs/dataset-format.md), a ``.g2o`` file, or any
+other file, read as GTSAM's 2D text format. They carry no randomness: every seed and trial
+gives the same data, so suites use them with seeds = 1. What the manifest records of a path
+source is its absolute path, its format and the sha256 of every file read
+(:func:`describe_source`), so a resumed run notices data changed in between.
 
 The runner asks this module only: :func:`describe_source` (check a source before any work and
 say what the manifest records), :func:`source_missing` (recorded data absent here) and
@@ -22,12 +26,15 @@ from typing import Any
 
 import numpy as np
 
-from slamcmp import SlamcmpError, UsageError
+from slamcmp import InputError, SlamcmpError, UsageError
 from slamcmp.datasets.recipe import Recipe, apply_overrides, load_recipe, recipe_to_dict
 from slamcmp.datasets.simulate import simulate
 from slamcmp.datasets.types import Scenario
 
 DEFAULT = "loop"
+
+#: The file formats of a path source, by what the path is.
+PATH_FORMATS = ("folder", "g2o", "gtsam")
 
 #: The prefix of a recorded data source.
 DATA_PREFIX = "data:"
@@ -135,6 +142,65 @@ def source_missing(source: str) -> str | None:
     return None
 
 
+def is_path_source(source: str) -> bool:
+    """True for a source naming data on disk: not ``data:...``, not a recipe (``.toml``), and
+    a path with a separator, a ``.g2o`` / ``.txt`` / ``.graph`` file name, or an existing
+    folder (a catalogue name is a bare word)."""
+    if source.startswith(DATA_PREFIX) or source.endswith(".toml"):
+        return False
+    return ("/" in source or "\\" in source or source.endswith((".g2o", ".txt", ".graph"))
+            or Path(source).is_dir())
+
+
+def path_format(path: Path) -> str:
+    """"folder" (a dataset folder), "g2o" (a .g2o file) or "gtsam" (any other file, GTSAM's
+    2D text format); InputError when nothing is there."""
+    if path.is_dir():
+        return "folder"
+    if not path.is_file():
+        raise InputError(f"{path}: no such dataset folder or file")
+    return "g2o" if path.suffix.lower() == ".g2o" else "gtsam"
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    try:
+        with path.open("rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read: {exc}") from None
+    return "sha256:" + h.hexdigest()
+
+
+def describe_path(source: str) -> dict[str, Any]:
+    """What a run's manifest records of a path source: {"path" (absolute), "format",
+    "files": {name: sha256}} (a folder: each of its files, by name). The data is read once
+    here, so that bad data is one error before any work (and before a run directory exists)."""
+    path = Path(source).expanduser().resolve()
+    fmt = path_format(path)
+    files = sorted(p for p in path.iterdir() if p.is_file()) if fmt == "folder" else [path]
+    digests = {p.name: _sha256(p) for p in files}
+    load_path(source)
+    return {"path": str(path), "format": fmt, "files": digests}
+
+
+def load_path(source: str) -> Scenario:
+    """The Scenario of a path source (a dataset folder, a .g2o file, a GTSAM text file), read
+    with each reader's defaults."""
+    path = Path(source).expanduser().resolve()
+    fmt = path_format(path)
+    if fmt == "folder":
+        from slamcmp.datasets.io import load_scenario
+
+        return load_scenario(path)
+    from slamcmp.datasets.formats.commands import import_scenario
+
+    return import_scenario(fmt, path)
+
+
 def describe_source(
     source: str, overrides: dict[str, Any] | None, *, scenario: str | None = None
 ) -> Any:
@@ -146,12 +212,15 @@ def describe_source(
     recorded data (naming ``scenario``, the suite's label, when given), and as
     :func:`resolve` / :func:`~slamcmp.datasets.recipe.apply_overrides` raise them.
     """
+    recorded = source.startswith(DATA_PREFIX) or is_path_source(source)
+    if recorded and overrides:
+        who = f"scenario {scenario!r}" if scenario is not None else f"data source {source!r}"
+        raise UsageError(f"{who}: recorded data takes no overrides")
     if source.startswith(DATA_PREFIX):
         _check_data_source(source)
-        if overrides:
-            who = f"scenario {scenario!r}" if scenario is not None else f"data source {source!r}"
-            raise UsageError(f"{who}: recorded data takes no overrides")
         return source
+    if recorded:
+        return describe_path(source)
     return recipe_to_dict(apply_overrides(resolve(source), overrides or {}))
 
 
@@ -170,4 +239,6 @@ def load_source(
         return victoria.load_victoria()
     if source.startswith(DATA_PREFIX):
         _check_data_source(source)
+    if is_path_source(source):
+        return load_path(source)
     return generate(source, root_seed, trial=trial, overrides=overrides or None)

@@ -90,7 +90,6 @@ def save_scenario(scenario: Scenario, out_dir: str | Path, *, force: bool = Fals
         raise UsageError(f"{out} exists and is not a folder")
     s = scenario
     files: dict[str, str] = {}
-    files[HEADER] = json.dumps(header_dict(s), indent=2, sort_keys=True, allow_nan=False) + "\n"
     odo = {"step": np.arange(1, s.n_steps + 1), "dx": s.odometry[:, 0], "dy": s.odometry[:, 1],
            "dtheta": s.odometry[:, 2]}
     for name, (i, j) in zip(ODOMETRY_COLUMNS[4:], _Q_INDEX, strict=True):
@@ -107,6 +106,10 @@ def save_scenario(scenario: Scenario, out_dir: str | Path, *, force: bool = Fals
         files[LANDMARKS] = _csv(LANDMARK_COLUMNS, {
             "landmark_id": s.landmark_ids, "x": s.landmarks_true[:, 0],
             "y": s.landmarks_true[:, 1]})
+    header = header_dict(s)
+    header["rows"] = {name: text.count("\n") - 1 for name, text in files.items()}
+    files = {HEADER: json.dumps(header, indent=2, sort_keys=True, allow_nan=False) + "\n",
+             **files}
 
     parent = out.absolute().parent
     parent.mkdir(parents=True, exist_ok=True)
@@ -134,12 +137,27 @@ def save_scenario(scenario: Scenario, out_dir: str | Path, *, force: bool = Fals
 
 
 class _Table:
-    """A CSV file read as text cells, with checked conversion to numbers."""
+    """A CSV file read as text cells, with checked conversion to numbers.
 
-    def __init__(self, path: Path, columns: list[str]) -> None:
+    ``rows``: the row count scenario.json records for the file (written by save_scenario), or
+    None (a folder written by hand). When recorded, the count must match and the file must
+    end with a newline: a file cut anywhere, at a line end or inside a number, is caught."""
+
+    def __init__(self, path: Path, columns: list[str], rows: int | None = None) -> None:
         self.path = path
         if not path.is_file():
             raise InputError(f"{path}: file not found")
+        if rows is not None:
+            try:
+                with path.open("rb") as f:
+                    f.seek(0, os.SEEK_END)
+                    size = f.tell()
+                    f.seek(max(0, size - 1))
+                    last = f.read(1)
+            except OSError as exc:
+                raise InputError(f"{path}: cannot read: {exc}") from None
+            if size and last != b"\n":
+                raise InputError(f"{path}: does not end with a newline (truncated file?)")
         try:
             df = pd.read_csv(path, dtype=str, keep_default_na=False, na_filter=False,
                              skipinitialspace=True)
@@ -155,7 +173,15 @@ class _Table:
             raise InputError(
                 f"{path}: missing column {missing[0]!r} (header has: {', '.join(df.columns)})"
             )
+        self.rows = rows
         self.df = df
+
+    def check_count(self) -> None:
+        """The row count against scenario.json's (after the row-by-row checks, which name the
+        line of a row deleted in the middle)."""
+        if self.rows is not None and len(self.df) != self.rows:
+            raise InputError(f"{self.path}: {len(self.df)} rows but {HEADER} says rows = "
+                             f"{self.rows} (truncated file?)")
 
     def __len__(self) -> int:
         return len(self.df)
@@ -242,14 +268,15 @@ def load_scenario(folder: str | Path) -> Scenario:
     mean, cov = prior_from_values(hp, prior["mean"], prior["cov"])
     sensor = sensor_from_dict(hp, h.get("sensor"))
     noise = odometry_noise_from_dict(hp, h.get("odometry_noise"))
+    rows = _recorded_rows(hp, h, d)
 
     # odometry
-    t = _Table(d / ODOMETRY, ODOMETRY_COLUMNS)
+    t = _Table(d / ODOMETRY, ODOMETRY_COLUMNS, rows.get(ODOMETRY))
     N = len(t)
     if N == 0:
         raise InputError(f"{t.path}: no odometry rows (a scenario needs at least one step)")
     n_decl = h.get("n_steps")
-    if n_decl is not None and n_decl != N:
+    if n_decl is not None and n_decl != N and ODOMETRY not in rows:  # else: check_count
         raise InputError(
             f"{t.path}: {N} rows but {HEADER} says n_steps = {n_decl!r} (truncated file?)"
         )
@@ -258,6 +285,7 @@ def load_scenario(folder: str | Path) -> Scenario:
     if not np.array_equal(st, expect):
         i = int(np.flatnonzero(st != expect)[0])
         raise t.fail(i, "step", int(st[i]), f"expected {i + 1} (steps run 1..N in order)")
+    t.check_count()
     u = np.column_stack([t.floats(c) for c in ("dx", "dy", "dtheta")])
     Q = np.zeros((N, 3, 3))
     for col, (a, b) in zip(ODOMETRY_COLUMNS[4:], _Q_INDEX, strict=True):
@@ -274,7 +302,7 @@ def load_scenario(folder: str | Path) -> Scenario:
         raise t.fail(i, "q_xx..q_tt", Q[i].tolist(), "covariance is not positive definite")
 
     # observations
-    t = _Table(d / OBSERVATIONS, OBSERVATION_COLUMNS)
+    t = _Table(d / OBSERVATIONS, OBSERVATION_COLUMNS, rows.get(OBSERVATIONS))
     ost = t.ints("step")
     bad = np.flatnonzero((ost < 1) | (ost > N))
     if bad.size:
@@ -295,6 +323,14 @@ def load_scenario(folder: str | Path) -> Scenario:
     if bad.size:
         i = int(bad[0])
         raise t.fail(i, "bearing", float(brg[i]), "must be in [-pi, pi] (radians)")
+    t.check_count()
+    order = np.lexsort((brg, rng_, lid, ost))
+    same = np.flatnonzero((np.diff(ost[order]) == 0) & (np.diff(lid[order]) == 0)
+                          & (np.diff(rng_[order]) == 0) & (np.diff(brg[order]) == 0))
+    if same.size:
+        i = int(max(order[same[0]], order[same[0] + 1]))
+        raise t.fail(i, "row", ",".join(t.df.iloc[i].tolist()),
+                     f"duplicate of line {int(min(order[same[0]], order[same[0] + 1])) + 2}")
     order = np.lexsort((lid, ost))  # by step, then landmark id; stable
     obs = Observations(step=ost[order], landmark_id=lid[order], range=rng_[order],
                        bearing=brg[order])
@@ -302,7 +338,7 @@ def load_scenario(folder: str | Path) -> Scenario:
     # optional ground truth and landmarks
     poses = None
     if (d / GROUND_TRUTH).exists():
-        t = _Table(d / GROUND_TRUTH, GROUND_TRUTH_COLUMNS)
+        t = _Table(d / GROUND_TRUTH, GROUND_TRUTH_COLUMNS, rows.get(GROUND_TRUTH))
         gst = t.ints("step")
         expect = np.arange(0, N + 1)
         if len(t) != N + 1 or not np.array_equal(gst, expect):
@@ -310,10 +346,11 @@ def load_scenario(folder: str | Path) -> Scenario:
                 np.array_equal(gst, expect[: len(gst)]) else min(len(gst), N)
             got = int(gst[i]) if i < len(gst) else "end of file"
             raise t.fail(i, "step", got, f"expected {i} (ground truth has steps 0..{N})")
+        t.check_count()
         poses = np.column_stack([t.floats(c) for c in ("x", "y", "theta")])
     lms = None
     if (d / LANDMARKS).exists():
-        t = _Table(d / LANDMARKS, LANDMARK_COLUMNS)
+        t = _Table(d / LANDMARKS, LANDMARK_COLUMNS, rows.get(LANDMARKS))
         ids = t.ints("landmark_id")
         bad = np.flatnonzero(ids < 0)
         if bad.size:
@@ -324,6 +361,13 @@ def load_scenario(folder: str | Path) -> Scenario:
             i = int(np.setdiff1d(np.arange(ids.size), first)[0])
             raise t.fail(i, "landmark_id", int(ids[i]), "duplicate landmark id")
         lms = np.column_stack([t.floats("x"), t.floats("y")])
+        t.check_count()
+        unknown = np.flatnonzero((lid >= 0) & ~np.isin(lid, ids))
+        if unknown.size:
+            i = int(unknown[0])
+            raise InputError(
+                f"{d / OBSERVATIONS} line {i + 2}: landmark_id {int(lid[i])}: not in "
+                f"{LANDMARKS} ({ids.size} landmarks; truncated file?)")
     else:
         ids = np.unique(obs.landmark_id[obs.landmark_id >= 0]).astype(np.int64)
 
@@ -338,6 +382,26 @@ def load_scenario(folder: str | Path) -> Scenario:
         poses_true=poses, landmark_ids=ids, landmarks_true=lms, closures=closures,
         landmark_events=events, recipe=recipe, source=str(source),
     )
+
+
+def _recorded_rows(hp: Path, h: dict, d: Path) -> dict[str, int]:
+    """scenario.json's ``rows`` ({file: row count}; {} when absent), checked: known file
+    names, non-negative integers, and every file it names present."""
+    rows = h.get("rows")
+    if rows is None:
+        return {}
+    if not isinstance(rows, dict):
+        raise field_error(hp, "rows", rows, "must be an object {file: row count}")
+    known = (ODOMETRY, OBSERVATIONS, GROUND_TRUTH, LANDMARKS)
+    for name, n in rows.items():
+        if name not in known:
+            raise field_error(hp, f"rows.{name}", n, f"unknown file (known: {', '.join(known)})")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise field_error(hp, f"rows.{name}", n, "must be a non-negative integer")
+        if not (d / name).is_file():
+            raise InputError(f"{d / name}: file not found ({HEADER} records {n} rows for it; "
+                             f"if it was removed on purpose, remove rows.{name} there too)")
+    return dict(rows)
 
 
 def _events(

@@ -65,6 +65,11 @@ def test_readable_by_pandas(folder, scenario):
 def test_without_ground_truth_and_landmarks(tmp_path, folder, scenario):
     (folder / "ground_truth.csv").unlink()
     (folder / "landmarks.csv").unlink()
+    with pytest.raises(InputError, match="ground_truth.csv: file not found.*remove rows"):
+        load_scenario(folder)  # scenario.json still records their rows
+    h = json.loads((folder / "scenario.json").read_text())
+    del h["rows"]["ground_truth.csv"], h["rows"]["landmarks.csv"]
+    (folder / "scenario.json").write_text(json.dumps(h))
     s = load_scenario(folder)
     assert s.poses_true is None and s.landmarks_true is None
     ids = np.unique(scenario.observations.landmark_id)
@@ -236,9 +241,74 @@ def test_truncated_last_row(folder):
 def test_truncated_odometry_file(folder):
     p = folder / "odometry.csv"
     lines = p.read_text().splitlines()
-    p.write_text("\n".join(lines[:-40]) + "\n")  # whole rows lost: n_steps disagrees
+    p.write_text("\n".join(lines[:-40]) + "\n")  # whole rows lost: the row count disagrees
     msg = error_of(folder)
-    assert "odometry.csv" in msg and "280 rows" in msg and "n_steps" in msg and "truncated" in msg
+    assert "odometry.csv" in msg and "280 rows" in msg and "rows = 320" in msg
+    assert "truncated" in msg
+    h = json.loads((folder / "scenario.json").read_text())
+    del h["rows"]  # a folder written by hand, without row counts: n_steps still catches it
+    (folder / "scenario.json").write_text(json.dumps(h))
+    msg = error_of(folder)
+    assert "280 rows" in msg and "n_steps" in msg and "truncated" in msg
+
+
+@pytest.mark.parametrize("name", ["scenario.json", "odometry.csv", "observations.csv",
+                                  "ground_truth.csv", "landmarks.csv"])
+def test_a_file_cut_anywhere_is_one_input_error_naming_it(folder, tmp_path, name):
+    """Cut inside a number, at a line end, in the header, to nothing: never a silent load.
+    (scenario.json cut only in its trailing whitespace loses nothing and still loads.)"""
+    data = (folder / name).read_bytes()
+    line_ends = [i + 1 for i, b in enumerate(data) if b == ord("\n")]
+    cuts = sorted({0, 1, len(data) // 10, len(data) // 3, len(data) // 2, len(data) - 2,
+                   len(data) - 1, line_ends[0], line_ends[len(line_ends) // 2],
+                   line_ends[-2]})
+    if name == "scenario.json":
+        cuts = [c for c in cuts if data[:c].rstrip() != data.rstrip()]
+    for cut in cuts:
+        case = tmp_path / f"cut{cut}"
+        shutil.copytree(folder, case)
+        (case / name).write_bytes(data[:cut])
+        with pytest.raises(InputError) as exc:
+            load_scenario(case)
+        msg = str(exc.value)
+        assert name in msg and "\n" not in msg, (cut, msg)
+        shutil.rmtree(case)
+
+
+def test_rows_recorded_by_save_and_their_errors(folder, scenario):
+    h = json.loads((folder / "scenario.json").read_text())
+    o = scenario.observations
+    assert h["rows"] == {"odometry.csv": scenario.n_steps, "observations.csv": o.step.size,
+                         "ground_truth.csv": scenario.n_steps + 1,
+                         "landmarks.csv": scenario.landmark_ids.size}
+    for bad, why in ((-1, "non-negative"), ("7", "non-negative"), (True, "non-negative")):
+        h2 = dict(h, rows=dict(h["rows"], **{"odometry.csv": bad}))
+        (folder / "scenario.json").write_text(json.dumps(h2))
+        assert why in error_of(folder)
+    h2 = dict(h, rows=dict(h["rows"], **{"notes.csv": 3}))
+    (folder / "scenario.json").write_text(json.dumps(h2))
+    assert "rows.notes.csv" in error_of(folder) and "unknown file" in error_of(folder)
+
+
+def test_duplicate_observation_rows_and_unknown_landmark_ids(folder):
+    p = folder / "observations.csv"
+    lines = p.read_text().splitlines(keepends=True)
+    p.write_text("".join([*lines, lines[5]]))  # line 6 once more, at the end
+    h = json.loads((folder / "scenario.json").read_text())
+    h["rows"]["observations.csv"] += 1
+    (folder / "scenario.json").write_text(json.dumps(h))
+    msg = error_of(folder)
+    assert f"observations.csv line {len(lines) + 1}" in msg and "duplicate of line 6" in msg
+    p.write_text("".join(lines))
+    h["rows"]["observations.csv"] -= 1
+    lm = folder / "landmarks.csv"
+    ll = lm.read_text().splitlines(keepends=True)
+    gone = int(lines[1].split(",")[1])  # the first observation's landmark leaves landmarks.csv
+    lm.write_text("".join(x for x in ll if not x.startswith(f"{gone},")))
+    h["rows"]["landmarks.csv"] -= 1
+    (folder / "scenario.json").write_text(json.dumps(h))
+    msg = error_of(folder)
+    assert f"landmark_id {gone}: not in landmarks.csv" in msg and "observations.csv line" in msg
 
 
 def test_odometry_steps_out_of_order(folder):

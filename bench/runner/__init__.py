@@ -14,7 +14,14 @@ from slamcmp.runner.aggregate import (
     finalize,
     no_truth_references,
 )
-from slamcmp.runner.sweep import RunResult, available, check_scenarios, plan_trials, run_suite
+from slamcmp.runner.sweep import (
+    RunResult,
+    available,
+    check_scenarios,
+    data_suite,
+    plan_trials,
+    run_suite,
+)
 from slamcmp.runner.trial import load_scenario, run_trial
 
 __all__ = [
@@ -22,6 +29,7 @@ __all__ = [
     "RunResult",
     "available",
     "check_scenarios",
+    "data_suite",
     "deterministic_metrics",
     "finalize",
     "load_scenario",

@@ -12,6 +12,7 @@ import concurrent.futures as cf
 import dataclasses
 import hashlib
 import json
+import re
 import shutil
 import sys
 import time
@@ -20,7 +21,14 @@ from pathlib import Path
 from typing import Any
 
 from slamcmp import SlamcmpError, UsageError, store
-from slamcmp.config import Suite, check_estimators, load_suite, select
+from slamcmp.config import (
+    EstimatorEntry,
+    ScenarioEntry,
+    Suite,
+    check_estimators,
+    load_suite,
+    select,
+)
 from slamcmp.runner import provenance
 from slamcmp.runner.aggregate import finalize
 from slamcmp.runner.executors import Progress, make_executor
@@ -94,10 +102,69 @@ def available(suite: Suite) -> tuple[Suite, list[dict[str, str]]]:
     return dataclasses.replace(suite, scenarios=tuple(keep)), skipped
 
 
+def data_suite(path: str | Path, estimators: list[str] | None = None) -> Suite:
+    """The suite of ``slamcmp run --data PATH``: one scenario, the recorded data at ``path``
+    (a dataset folder, a .g2o or GTSAM text file; named after it), one seed, and the named
+    ``estimators`` (any registered ones), else every SLAM estimator of the registry (filters
+    and smoothers, not the oracles: recorded data rarely has the truth they read)."""
+    from slamcmp.datasets import catalogue
+    from slamcmp.estimators import registry
+
+    p = Path(path).expanduser().resolve()
+    catalogue.path_format(p)  # InputError when nothing is there
+    stem = p.stem if p.is_file() else p.name
+    label = re.sub(r"[^A-Za-z0-9._+-]", "-", stem).strip("-.") or "data"
+    if not label[0].isalnum():
+        label = "d" + label
+    if estimators:
+        names = list(dict.fromkeys(estimators))
+    else:
+        names = [s.name for s in registry.specs()
+                 if s.family in ("filter", "smoother") and not s.oracle]
+    return Suite(
+        name=f"data-{label}",
+        summary=f"every SLAM estimator on {p}",
+        root_seed=0,
+        seeds=1,
+        scenarios=(ScenarioEntry(label, str(p)),),
+        estimators=tuple(EstimatorEntry(n, n, {}) for n in names),
+        metrics={},
+        path=str(p),
+    )
+
+
+def _data_changes(before: dict[str, Any], now: dict[str, Any]) -> list[str]:
+    """Which recorded data files of path sources changed between two manifests' recipes:
+    "scenario: file (was sha256:ab12.., now ..)" or "scenario: file (added / removed)"."""
+    out = []
+    for name in sorted(set(before) & set(now)):
+        a, b = before[name], now[name]
+        if not (isinstance(a, dict) and isinstance(b, dict) and "files" in a and "files" in b):
+            continue
+        fa, fb = a["files"], b["files"]
+        for f in sorted(set(fa) | set(fb)):
+            if f not in fa:
+                out.append(f"{name}: {f} added")
+            elif f not in fb:
+                out.append(f"{name}: {f} removed")
+            elif fa[f] != fb[f]:
+                out.append(f"{name}: {f} changed (was {fa[f][:19]}, now {fb[f][:19]})")
+        if a.get("path") != b.get("path"):
+            out.append(f"{name}: path {a.get('path')} -> {b.get('path')}")
+    return out
+
+
 def _check_resumable(run_dir: Path, config: dict[str, Any], versions: dict[str, str]) -> None:
     if not (run_dir / "manifest.json").exists():
         raise UsageError(f"{run_dir} is not a run directory (no manifest.json); cannot resume")
     old = store.load_manifest(run_dir)
+    changed_data = _data_changes((old.get("config") or {}).get("recipes") or {},
+                                 config.get("recipes") or {})
+    if changed_data:
+        raise UsageError(
+            f"{run_dir}: the recorded data changed since the run started "
+            f"({'; '.join(changed_data)}); use --force to start again"
+        )
     if old.get("config") != config:
         before = old.get("config") or {}
         keys = sorted(k for k in set(before) | set(config) if before.get(k) != config.get(k))
