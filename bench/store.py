@@ -170,7 +170,18 @@ class TrialRecord:
 
     @property
     def ok(self) -> bool:
+        """The estimator finished (its numbers exist; a diverged run is ok in this sense)."""
         return self.meta["status"] == "ok"
+
+    @property
+    def diverged(self) -> bool:
+        """Flagged by the health check of data without ground truth (slamcmp.metrics.health)."""
+        return self.meta.get("health") == "diverged"
+
+    @property
+    def status(self) -> str:
+        """"failed", "diverged" or "ok": what the user is told."""
+        return "diverged" if self.ok and self.diverged else str(self.meta["status"])
 
 
 def _encode(obj: Any, prefix: str, arrays: dict[str, np.ndarray], scalars: dict[str, Any]) -> None:

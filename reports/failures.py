@@ -35,6 +35,14 @@ def failed_trials(run_dir: Path, trials: list[store.TrialRecord]) -> list[dict[s
     return [out[k] for k in sorted(out)]
 
 
+def diverged_trials(trials: list[store.TrialRecord]) -> list[dict[str, str]]:
+    """Trials that finished on data without ground truth but failed its health check
+    (slamcmp.metrics.health), by id, with the reasons."""
+    return [{"id": tr.id, "scenario": tr.scenario, "estimator": tr.estimator,
+             "seed": str(tr.seed), "message": "; ".join(tr.meta.get("health_reasons") or [])}
+            for tr in sorted(trials, key=lambda t: t.id) if tr.ok and tr.diverged]
+
+
 _STATUS_ORDER = {"fail": 0, "missing": 1, "warn": 2, "pass": 3}
 
 

@@ -116,6 +116,37 @@ HEADLINE: tuple[Column, ...] = (
 )
 
 
+def _banded(name: str):
+    """Cell of metric ``name`` with its chi-square band (``name``_lower / _upper) as the note."""
+    def cell(d: RunData, sc: Scenario, e: str, ph: str) -> Cell:
+        v, _ = d.metric_value(sc.name, e, (name,), (ph,))
+        lo, _ = d.metric_value(sc.name, e, (f"{name}_lower",), (ph,))
+        hi, _ = d.metric_value(sc.name, e, (f"{name}_upper",), (ph,))
+        note = f"band {lo:.3g} to {hi:.3g}" if lo is not None and hi is not None else ""
+        return Cell(v, note)
+    return cell
+
+
+_gated = _metric(("gated_share",), 100.0)
+#: Health of runs on data without ground truth (shown when the run has such data; not
+#: ranked): what says an estimator diverged when no error can be computed.
+HEALTH: tuple[Column, ...] = (
+    Column("nis", "NIS / dof", "", (ONLINE,), lambda *a: {}, _banded("nis_per_dof"), None,
+           "nis_per_dof: the filter's summed NIS over its summed degrees of freedom, with the "
+           "two-sided chi-square band of that sum (1 expected); not ranked"),
+    Column("gated", "gated", "%", (ONLINE,), *_gated[:1], _gated[1], None,
+           "gated_share: observations rejected by the gate or front end over those given; "
+           "more than half marks the run diverged"),
+    Column("chi2", "chi2 / dof", "", (FINAL,), lambda *a: {}, _banded("chi2_per_dof"), None,
+           "chi2_per_dof: a smoother's final residual chi-square over its degrees of freedom, "
+           "with the band (1 expected); not ranked"),
+)
+
+
+def _without_truth(sc: Scenario) -> bool:
+    return any(tr.truth.poses is None for tr in sc.trials.values())
+
+
 def row_phases(data: RunData, sc: Scenario, e: str) -> list[str]:
     """The rows of ``e``: BOTH when its online and final ATE (and ANEES) are the same per
     seed, else one per phase it has."""
@@ -138,6 +169,7 @@ def headline(data: RunData, scenarios: list[Scenario]) -> dict[str, Any]:
     """{"columns": HEADLINE, "rows": [{"scenario", "anchor", "estimator", "phase", "ranked",
     "cells": {key: Cell}}], "confidence": "95%" (1 - the suite's alpha)}."""
     rows: list[dict[str, Any]] = []
+    columns = HEADLINE + (HEALTH if any(_without_truth(sc) for sc in scenarios) else ())
     for sc in scenarios:
         ranked, excluded = ranked_estimators(data, sc)
         mine = []
@@ -145,7 +177,7 @@ def headline(data: RunData, scenarios: list[Scenario]) -> dict[str, Any]:
             for rp in row_phases(data, sc, e):
                 ph = ONLINE if rp == BOTH else rp
                 cells = {}
-                for c in HEADLINE:
+                for c in columns:
                     tries = [p for p in ((ONLINE, FINAL) if rp == BOTH else (ph,))
                              if p in c.phases]
                     cell = Cell(None)
@@ -159,7 +191,7 @@ def headline(data: RunData, scenarios: list[Scenario]) -> dict[str, Any]:
                              "excluded": excluded.get(e, ""), "cells": cells})
         _mark(data, sc, mine)
         rows += mine
-    return {"columns": HEADLINE, "rows": rows,
+    return {"columns": columns, "rows": rows,
             "confidence": coverage(data.alpha), "all_seeds": ALL_SEEDS}
 
 
@@ -181,4 +213,4 @@ def _mark(data: RunData, sc: Scenario, rows: list[dict[str, Any]]) -> None:
                 rows[i]["cells"][c.key] = Cell(old.value, old.note, tag)
 
 
-__all__ = ["BOTH", "Cell", "Column", "HEADLINE", "headline", "row_phases"]
+__all__ = ["BOTH", "HEALTH", "Cell", "Column", "HEADLINE", "headline", "row_phases"]

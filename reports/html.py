@@ -35,7 +35,7 @@ from slamcmp.reports.closures import closure_figure
 from slamcmp.reports.consistency import consistency_study
 from slamcmp.reports.data import RunData, Scenario, estimator_order
 from slamcmp.reports.errors import error_figure
-from slamcmp.reports.failures import check_section, failed_trials
+from slamcmp.reports.failures import check_section, diverged_trials, failed_trials
 from slamcmp.reports.headline import headline
 from slamcmp.reports.layout import FigureSink
 from slamcmp.reports.localization import localization_section, problem_name
@@ -126,6 +126,7 @@ def build_report(run_dir: Path, jobs: int | None = None) -> Path:
         "verdicts": verdicts(data, scenarios),
         "check": check_section(run_dir),
         "failures": failed_trials(run_dir, data.trials),
+        "diverged": diverged_trials(data.trials),
         "scenarios": sections,
         "scaling": sweeps,
         "robustness": robustness,

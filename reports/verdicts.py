@@ -87,12 +87,17 @@ def _names(xs: list[str] | tuple[str, ...]) -> str:
 
 def ranked_estimators(data: RunData, sc: Scenario) -> tuple[list[str], dict[str, str]]:
     """Estimators ranked in the verdicts, and those left out with the reason: oracle
-    references, and localization estimators (given the map) beside SLAM ones; a scenario of
-    localization estimators only ranks them among themselves."""
+    references, localization estimators (given the map) beside SLAM ones (a scenario of
+    localization estimators only ranks them among themselves), and estimators whose every
+    trial diverged on data without ground truth (their cost or agreement would mislead)."""
     out, excluded = [], {}
     slam = any(_family(sc, e) != "localization" for e in sc.estimators if not data.is_oracle(e))
     for e in sc.estimators:
-        if data.is_oracle(e):
+        mine = [tr for (ee, _), tr in sc.trials.items() if ee == e and tr.ok]
+        if mine and all(tr.diverged for tr in mine):
+            why = "; ".join(dict.fromkeys(r for tr in mine for r in tr.meta["health_reasons"]))
+            excluded[e] = "diverged (see above)" if why else "diverged"
+        elif data.is_oracle(e):
             excluded[e] = "oracle reference"
         elif slam and _family(sc, e) == "localization":
             excluded[e] = "localization with a given map"

@@ -44,3 +44,20 @@ def test_the_documented_estimator_runs_beside_the_ekf(
     anees = m[(m.metric == "anees_pose_mean") & (m.seed == "all") & (m.phase == "online")]
     # honest dead reckoning is consistent: mean ANEES of 3 runs near 3 dof
     assert 1.0 < anees[anees.estimator == "dead-reckoning"].value.item() < 6.0
+
+
+def test_the_suite_format_page_names_every_key() -> None:
+    """docs/suite-format.md documents every key a suite file may have."""
+    import dataclasses
+
+    from slamcmp import config
+    from slamcmp.metrics.evaluate import MetricOptions
+
+    text = (DOC.parent / "suite-format.md").read_text()
+    keys = (config._SUITE_KEYS - {"scenario", "sweep", "estimator", "metrics"}
+            | config._SCENARIO_KEYS | config._SWEEP_KEYS | config._ESTIMATOR_KEYS
+            | {f.name for f in dataclasses.fields(MetricOptions)})
+    missing = sorted(k for k in keys if f"| `{k}` |" not in text)
+    assert not missing, missing
+    for table in ("[[scenario]]", "[[sweep]]", "[[estimator]]", "[metrics]"):
+        assert f"## `{table}`" in text

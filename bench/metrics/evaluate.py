@@ -25,7 +25,8 @@ Metric names (``{a}`` = "ate" without alignment, "ate_se2" with SE(2) alignment;
   loop_n_closures, loop_err_drop_ratio, loop_nees_jump, loop_correction_m,
   loop_revision_max_m                                                         (online, medians)
   time_per_step_{median,p95,max}_s, time_steps_total_s (online); time_finish_s,
-  time_total_s (final); gated_observations (online); failed, failed_step (final)
+  time_total_s (final); gated_observations, gated_share (online); failed, failed_step
+  (final); without ground truth: diverged (final, 0 / 1: :mod:`slamcmp.metrics.health`)
 
 Cross-seed rows: :func:`aggregate_rows` (the runner's entry; seed "all", n_trials, n_failed,
 then :func:`slamcmp.metrics.consistency.aggregate_rows` per phase). Data without ground truth:
@@ -50,6 +51,7 @@ from slamcmp.datasets.types import Scenario
 from slamcmp.estimators.base import EstimatorRun
 from slamcmp.geometry import wrap_angle
 from slamcmp.metrics import consistency as cons
+from slamcmp.metrics import health
 from slamcmp.metrics import trajectory as traj
 from slamcmp.metrics.jumps import online_jumps
 from slamcmp.metrics.localization import localization_rows
@@ -295,6 +297,12 @@ def evaluate(
         for metric, (value, unit) in closure_summary(table).items():
             out.add(metric, value, unit, "online")
     out.add("gated_observations", run.n_gated, "count", "online")
+    share = health.gated_share(scenario, run)
+    if math.isfinite(share):
+        out.add("gated_share", share, "1", "online")
+    h = health.assess(scenario, run, opt.alpha)
+    if h is not None:
+        out.add("diverged", float(h.diverged), "count", "final")
     if run.has_online and scenario.odometry.shape[0] > 0:
         jumps = online_jumps(run.online_poses, scenario.odometry)
         if np.any(np.isfinite(jumps)):

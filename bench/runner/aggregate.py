@@ -22,12 +22,14 @@ def metric_options(manifest: dict[str, Any]) -> dict[str, Any]:
     return dict((manifest.get("config") or {}).get("metrics") or {})
 
 
-def finalize(run_dir: Path) -> tuple[pd.DataFrame, int, int]:
+def finalize(run_dir: Path) -> tuple[pd.DataFrame, int, int, int]:
     """Merge the trial files into metrics.csv (plus cross-seed aggregates) and failures.csv.
 
-    Returns (metrics, n_failed, n_crashed): failed trials are stored runs whose estimator
-    failed; crashed ones are planned trials that left no trial file (their message comes from
-    crashes/<id>.txt). Both are listed in failures.csv. The cross-seed rows use the suite's
+    Returns (metrics, n_failed, n_crashed, n_diverged): failed trials are stored runs whose
+    estimator failed; crashed ones are planned trials that left no trial file (their message
+    comes from crashes/<id>.txt). Both are listed in failures.csv. Diverged ones finished on
+    data without ground truth but failed its health check (slamcmp.metrics.health); they keep
+    their numbers and are listed in the report. The cross-seed rows use the suite's
     ``[metrics] alpha`` (recorded in the manifest).
     """
     from slamcmp.metrics import evaluate as ev
@@ -80,7 +82,7 @@ def finalize(run_dir: Path) -> tuple[pd.DataFrame, int, int]:
     df = store.metrics_frame(rows)
     store.write_csv(run_dir / "metrics.csv", df)
     store.write_csv(run_dir / "failures.csv", pd.DataFrame(failures, columns=FAILURE_COLUMNS))
-    return df, len(failures), len(crashed)
+    return df, len(failures), len(crashed), sum(tr.diverged for tr in trials if tr.ok)
 
 
 def no_truth_references(

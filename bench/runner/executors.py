@@ -71,13 +71,14 @@ class Progress:
 
     def update(self, summary: dict[str, Any]) -> None:
         self.done += 1
-        self.failed += summary["status"] != "ok"
+        self.failed += summary["status"] not in ("ok", "diverged")
         if self.mode == "none":
             return
         elapsed = time.perf_counter() - self.t0
         eta = elapsed / self.done * (self.total - self.done)
         if self.mode == "lines":
-            status = "ok" if summary["status"] == "ok" else f"FAILED: {summary['message']}"
+            status = (summary["status"] if summary["status"] in ("ok", "diverged")
+                      else f"FAILED: {summary['message']}")
             print(
                 f"[{self.done}/{self.total}] {summary['id']} {status} ({summary['wall_s']:.1f} s)",
                 file=self.stream,

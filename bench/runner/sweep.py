@@ -44,6 +44,7 @@ class RunResult:
     elapsed_s: float
     report_path: Path | None
     n_crashed: int = 0
+    n_diverged: int = 0
 
     def summary_line(self) -> str:
         skipped = self.n_trials - self.n_run
@@ -51,9 +52,10 @@ class RunResult:
         crashed = ""
         if self.n_crashed:
             crashed = f", {self.n_crashed} crashed (see {self.run_dir}/crashes)"
+        diverged = f", {self.n_diverged} diverged" if self.n_diverged else ""
         return (
-            f"{self.n_trials} trials ({self.n_run} run{extra}, {self.n_failed} failed{crashed}) "
-            f"in {self.elapsed_s:.1f} s -> {self.run_dir}"
+            f"{self.n_trials} trials ({self.n_run} run{extra}, {self.n_failed} failed{crashed}"
+            f"{diverged}) in {self.elapsed_s:.1f} s -> {self.run_dir}"
         )
 
 
@@ -278,7 +280,7 @@ def run_suite(
         if close is not None:
             close()
 
-    _, n_failed, n_crashed = finalize(run_dir)
+    _, n_failed, n_crashed, n_diverged = finalize(run_dir)
     manifest["finished"] = provenance.now()
     store.write_json(manifest_path, manifest)
     report_path = None
@@ -288,7 +290,7 @@ def run_suite(
         report_path = build_report(run_dir)
     return RunResult(
         run_dir, len(trials), len(todo), n_failed, time.perf_counter() - t_start, report_path,
-        n_crashed,
+        n_crashed, n_diverged,
     )
 
 

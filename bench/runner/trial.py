@@ -99,6 +99,9 @@ def run_trial(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
         options=MetricOptions(**spec["metrics"]),
     )
     steps = step_table(scenario, run)
+    from slamcmp.metrics.health import assess
+
+    health = assess(scenario, run, MetricOptions(**spec["metrics"]).alpha)
     peak = peak_rss_mb()
     rows.append(
         {
@@ -144,12 +147,15 @@ def run_trial(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
         "peak_rss_mb": peak,
         "wall_s": time.perf_counter() - t0,
         "pid": os.getpid(),
+        # data without ground truth: "diverged" / "healthy" (slamcmp.metrics.health)
+        "health": None if health is None else ("diverged" if health.diverged else "healthy"),
+        "health_reasons": [] if health is None else list(health.reasons),
     }
     store.save_trial(Path(run_dir), meta, run, truth, rows, steps)
     (Path(run_dir) / "crashes" / f"{spec['id']}.txt").unlink(missing_ok=True)  # resumed
     return {
         "id": spec["id"],
-        "status": run.status,
+        "status": "diverged" if health is not None and health.diverged else run.status,
         "message": run.message,
         "wall_s": time.perf_counter() - t0,
     }
