@@ -345,8 +345,10 @@ def _suite_of(run_dir: Path, manifest: dict[str, Any]) -> tuple[str, dict[str, A
     return suite, config
 
 
-def _failed_trials(run_dir: Path, manifest: dict[str, Any]) -> tuple[int, int]:
-    """(failed or unfinished trials, planned trials)."""
+def _failed_trials(run_dir: Path, manifest: dict[str, Any],
+                   known: set[tuple[str, str]] | None = None) -> tuple[int, int, list[str]]:
+    """(failed or unfinished trials, planned trials, the failed trials excused as known
+    failures): a trial whose (scenario, estimator) is in ``known`` does not count."""
     trials = manifest.get("trials") or []
     finished = store.finished_ids(run_dir)
     failed = {t for t in trials if t not in finished}  # never finished
@@ -356,7 +358,8 @@ def _failed_trials(run_dir: Path, manifest: dict[str, Any]) -> tuple[int, int]:
             failed |= set(pd.read_csv(failures_path, dtype=str)["trial"])
         except (pd.errors.EmptyDataError, pd.errors.ParserError, KeyError, UnicodeDecodeError):
             raise InputError(f"{failures_path}: unreadable (expected a 'trial' column)") from None
-    return len(failed), len(trials)
+    excused = sorted(t for t in failed if store.parse_trial_id(t)[:2] in (known or set()))
+    return len(failed) - len(excused), len(trials), excused
 
 
 def find_baseline(suite: str, path: Path | None) -> Baseline:
@@ -408,7 +411,11 @@ def check(
             f"a run of part of the suite: checked {len(ran[0])} of {len(all_sc)} scenarios and "
             f"{len(ran[1])} of {len(all_est)} estimators ({', '.join(sorted(ran[1]))})",
         )
-    n_failed, n_trials = _failed_trials(run_dir, manifest)
+    n_failed, n_trials, excused = _failed_trials(run_dir, manifest,
+                                                 the_rules.known_failures(suite))
+    if excused:
+        notes += (f"{len(excused)} known failure(s) not counted (rules [[known_failure]]): "
+                  f"{', '.join(excused)}",)
     rate = n_failed / n_trials if n_trials else 1.0
     outcome = CheckOutcome(
         suite, tuple(results), rate, the_rules.max_failure_rate, n_trials, n_failed,
@@ -441,7 +448,7 @@ def rebaseline(
             "baseline goes"
         )
     the_rules = load_rules(rules)
-    n_failed, n_trials = _failed_trials(run_dir, manifest)
+    n_failed, n_trials, _ = _failed_trials(run_dir, manifest, the_rules.known_failures(suite))
     rate = n_failed / n_trials if n_trials else 1.0
     if rate > the_rules.max_failure_rate:
         raise UsageError(

@@ -83,6 +83,12 @@ def _add_dataset(sub: argparse._SubParsersAction) -> None:
     im.add_argument("path", help="file or folder to read ('victoria' accepts 'builtin')")
     im.add_argument("--out", required=True, type=Path, help="output folder (native format)")
     im.add_argument("--force", action="store_true", help="overwrite an existing folder")
+    im.add_argument("--robot", type=int, metavar="N",
+                    help="mrclam: which robot of the folder (needed when it holds several)")
+    im.add_argument("--fit-fraction", type=float, metavar="F",
+                    help="mrclam: fit the noise on the first F of the run (default 1: all)")
+    im.add_argument("--keep-range-bias", action="store_true",
+                    help="mrclam: do not remove the fitted range bias from the ranges")
     im.set_defaults(func=lambda a: _dataset("import", a))
 
     ex = dsub.add_parser("export", help="write a dataset folder as g2o or GTSAM text")

@@ -32,7 +32,7 @@ from slamcmp.validate import OptionError, check_finite, enforce, invalid, option
 PHASES = ("online", "final")
 RULES_RESOURCE = "baselines/rules.toml"
 KINDS = ("ratio", "chi2", "verdict", "finding")
-_TOP_KEYS = ("max_failure_rate", *KINDS)
+_TOP_KEYS = ("max_failure_rate", *KINDS, "known_failure")
 
 
 # --------------------------------------------------------------------------- checks shared by
@@ -162,6 +162,25 @@ class FindingRule:
 
 
 @dataclass(frozen=True)
+class KnownFailure:
+    """A trial known to fail (a result, stated with its reason in ``note``): the failures of
+    ``estimator`` on ``scenario`` of ``suite`` do not count toward the failure rate."""
+
+    suite: str = option("")
+    scenario: str = option("")
+    estimator: str = option("")
+    note: str = option("")
+
+    def __post_init__(self) -> None:
+        enforce(self)
+
+    def check(self) -> None:
+        for key in ("suite", "scenario", "estimator", "note"):
+            if not getattr(self, key):
+                raise invalid(key, getattr(self, key), "must be given")
+
+
+@dataclass(frozen=True)
 class Rules:
     """A parsed rules file; ``source`` names it in messages."""
 
@@ -171,6 +190,11 @@ class Rules:
     chi2: tuple[Chi2Rule, ...] = option(())
     verdict: tuple[VerdictRule, ...] = option(())
     finding: tuple[FindingRule, ...] = option(())
+    known_failure: tuple[KnownFailure, ...] = option(())
+
+    def known_failures(self, suite: str) -> set[tuple[str, str]]:
+        """(scenario, estimator) of the known failures of ``suite``."""
+        return {(k.scenario, k.estimator) for k in self.known_failure if k.suite == suite}
 
     def __post_init__(self) -> None:
         enforce(self)
@@ -209,6 +233,7 @@ def applies(rule: AnyRule, metric: str, phase: str) -> bool:
 
 _CLASSES: dict[str, type] = {
     "ratio": RatioRule, "chi2": Chi2Rule, "verdict": VerdictRule, "finding": FindingRule,
+    "known_failure": KnownFailure,
 }
 
 
@@ -224,7 +249,7 @@ def parse_rules(text: str, where: str) -> Rules:
     top: dict[str, Any] = {"source": where}
     if "max_failure_rate" in data:
         top["max_failure_rate"] = data["max_failure_rate"]
-    for kind in KINDS:
+    for kind in (*KINDS, "known_failure"):
         entries = data.get(kind, [])
         if not isinstance(entries, list):
             raise OptionError(f"{where}: {invalid(kind, entries, f'must be [[{kind}]] tables')}")

@@ -40,7 +40,8 @@ PATH_FORMATS = ("folder", "g2o", "gtsam")
 DATA_PREFIX = "data:"
 
 _DATA_SOURCES = {
-    "data:mrclam": "UTIAS MRCLAM dataset 6, robot 1 (path from SLAMCMP_MRCLAM)",
+    "data:mrclam": "UTIAS MRCLAM dataset 6, robot 1 (path from SLAMCMP_MRCLAM); "
+                   "data:mrclam:N for robot N",
     "data:victoria": "Victoria Park (ships inside the gtsam wheel)",
 }
 
@@ -114,18 +115,36 @@ def data_sources() -> dict[str, str]:
     return dict(_DATA_SOURCES)
 
 
+def mrclam_robot(source: str) -> int | None:
+    """The robot of an MRCLAM source: "data:mrclam" -> 1, "data:mrclam:N" -> N; None for any
+    other source. UsageError for a robot that is not a positive integer."""
+    if source == "data:mrclam":
+        return 1
+    if not source.startswith("data:mrclam:"):
+        return None
+    tag = source[len("data:mrclam:"):]
+    if not tag.isdigit() or int(tag) < 1:
+        raise UsageError(f"data source {source!r}: the robot must be a positive integer "
+                         "(data:mrclam:N)")
+    return int(tag)
+
+
 def _check_data_source(source: str) -> None:
-    if source not in _DATA_SOURCES:
+    if source not in _DATA_SOURCES and mrclam_robot(source) is None:
         raise UsageError(f"unknown data source {source!r}; known: {', '.join(_DATA_SOURCES)}")
 
 
 def source_missing(source: str) -> str | None:
     """Why recorded data source ``source`` cannot be read here (None when it can, and for
     every source that is not recorded data)."""
-    if source == "data:mrclam":
+    robot = mrclam_robot(source)
+    if robot is not None:
         from slamcmp.datasets.formats import mrclam
 
         path = mrclam.mrclam_path()
+        if path is not None and path.is_dir() and any(path.glob("Robot*_Odometry.dat")) \
+                and not (path / f"Robot{robot}_Odometry.dat").exists():
+            return f"MRCLAM robot {robot} not found in {path}"  # another robot's folder
         if path is None or not path.is_dir():
             where = f"{mrclam.ENV_VAR} is not set" if path is None else f"{path} is not a folder"
             return (
@@ -229,10 +248,15 @@ def load_source(
 ) -> Scenario:
     """The Scenario of ``source``: recorded data as read from disk (the seeds play no part),
     else :func:`generate` with ``root_seed``, ``trial`` and ``overrides``."""
-    if source == "data:mrclam":
+    robot = mrclam_robot(source)
+    if robot is not None:
         from slamcmp.datasets.formats import mrclam
 
-        return mrclam.load_mrclam(mrclam.mrclam_path())
+        path = mrclam.mrclam_path()
+        if source == "data:mrclam" and not (path is not None
+                                            and (path / "Robot1_Odometry.dat").exists()):
+            return mrclam.load_mrclam(path)  # the loader says what the folder lacks
+        return mrclam.load_mrclam(path, robot=robot)
     if source == "data:victoria":
         from slamcmp.datasets.formats import victoria
 

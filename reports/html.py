@@ -41,7 +41,7 @@ from slamcmp.reports.layout import FigureSink
 from slamcmp.reports.localization import localization_section, problem_name
 from slamcmp.reports.maps import map_figure
 from slamcmp.reports.nees import nees_figure, summary_figure
-from slamcmp.reports.real import real_section
+from slamcmp.reports.real import real_section, recorded_ate_table
 from slamcmp.reports.robustness import stress_section, stress_tables
 from slamcmp.reports.scaling import scaling
 from slamcmp.reports.text import DASH, fmt
@@ -127,6 +127,7 @@ def build_report(run_dir: Path, jobs: int | None = None) -> Path:
         "check": check_section(run_dir),
         "failures": failed_trials(run_dir, data.trials),
         "diverged": diverged_trials(data.trials),
+        "recorded_ate": recorded_ate_table(data, scenarios),
         "scenarios": sections,
         "scaling": sweeps,
         "robustness": robustness,

@@ -25,6 +25,33 @@ def real_section(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str, Any
     return {"figure": fig, "table": metric_table(m, sc.estimators)}
 
 
+def recorded_ate_table(data: RunData, scenarios: list[Scenario]) -> dict[str, Any] | None:
+    """One table over the recorded scenarios with ground truth (the robots of one dataset,
+    for example), when there are at least two: estimator x scenario, each cell the final ATE
+    RMSE [m] (the online one for an estimator without a final estimate), and the mean over
+    the scenarios the estimator ran on. None otherwise."""
+    runs = [sc for sc in scenarios if sc.recorded and sc.has_truth]
+    if len(runs) < 2:
+        return None
+    ests = list(dict.fromkeys(e for sc in runs for e in sc.estimators))
+    rows = []
+    for e in ests:
+        vals = []
+        for sc in runs:
+            m = data.metrics[data.metrics["scenario"].astype(str) == sc.name]
+            v = None
+            for ph in ("final", "online"):
+                v = representative_value(select(m, estimator=e, metric="ate_trans_rmse_m",
+                                                phase=ph), skip_nan=True)
+                if v is not None:
+                    break
+            vals.append(v)
+        got = [v for v in vals if v is not None]
+        rows.append({"estimator": e, "cells": [DASH if v is None else fmt(v) for v in vals],
+                     "mean": fmt(sum(got) / len(got)) if got else DASH})
+    return {"scenarios": [sc.name for sc in runs], "rows": rows}
+
+
 def metric_table(m: pd.DataFrame, ests: list[str]) -> dict[str, Any]:
     """Metrics of one scenario as metric x estimator: each cell the representative value
     (:func:`slamcmp.metrics.summary.representative_value`, finite values only), DASH when

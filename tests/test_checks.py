@@ -413,7 +413,8 @@ _WHERE = "r.toml: [[ratio]] #1: "
         (_FINDING + 'metrics = ["m"]\nfail_above = nan\n',
          "r.toml: [[finding]] #1: option 'fail_above' must be finite, got nan"),
         ("[quick]\nmax_failure_rate = 0.0\n",
-         "r.toml: unknown key 'quick'; keys: max_failure_rate, ratio, chi2, verdict, finding"),
+         "r.toml: unknown key 'quick'; keys: max_failure_rate, ratio, chi2, verdict, finding, "
+         "known_failure"),
         ("max_failure_rate = 1.5\n", "r.toml: option 'max_failure_rate' must be <= 1, got 1.5"),
         ("ratio = 5\n", "r.toml: option 'ratio' must be [[ratio]] tables, got 5"),
         ("ratio = [5]\n", "r.toml: [[ratio]] #1: options must be a table, got 5"),
@@ -437,3 +438,30 @@ def test_rules_file_defaults_and_conversions() -> None:
     (finding,) = rules.finding
     assert finding.equals == 0.0 and isinstance(finding.equals, float)
     assert finding.phases == ("final",) and finding.relative_to is None
+
+
+def test_known_failures_are_excused_by_suite_scenario_and_estimator(tmp_path: Path) -> None:
+    rules = parse_rules(
+        'max_failure_rate = 0.0\n[[known_failure]]\nsuite = "real"\nscenario = "r3"\n'
+        'estimator = "isam2"\nnote = "a result"\n', "r.toml")
+    assert rules.known_failures("real") == {("r3", "isam2")}
+    assert rules.known_failures("quick") == set()
+    run = tmp_path / "run"
+    (run / "trials").mkdir(parents=True)
+    ids = ["r3__isam2__s000", "r3__ekf__s000", "r2__isam2__s000"]
+    store.write_json(run / "manifest.json", {"trials": ids})
+    for t in ids:
+        (run / "trials" / f"{t}.npz").write_bytes(b"")
+    pd.DataFrame({"trial": ["r3__isam2__s000"]}).to_csv(run / "failures.csv", index=False)
+    manifest = store.load_manifest(run)
+    assert checks._failed_trials(run, manifest) == (1, 3, [])
+    assert checks._failed_trials(run, manifest, rules.known_failures("real")) == \
+        (0, 3, ["r3__isam2__s000"])
+    pd.DataFrame({"trial": ["r3__isam2__s000", "r2__isam2__s000"]}).to_csv(
+        run / "failures.csv", index=False)  # the same estimator elsewhere is not excused
+    assert checks._failed_trials(run, manifest, rules.known_failures("real"))[0] == 1
+    with pytest.raises(OptionError, match="note"):
+        parse_rules('[[known_failure]]\nsuite = "real"\nscenario = "r3"\nestimator = "e"\n',
+                    "r.toml")
+    packaged = load_rules()
+    assert ("mrclam6-r3", "isam2") in packaged.known_failures("real")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -294,3 +295,82 @@ def test_real_fitted_noise_is_plausible(real):
     assert np.all(np.linalg.eigvalsh(s.odometry_cov) > 0)
     assert s.sensor.max_range < 10.0 and s.sensor.fov < math.pi
     assert os.fspath(shared_mrclam()) in s.source
+
+
+def test_repeated_times_are_merged_keeping_the_last_and_backwards_time_is_an_error(
+        synthetic, tmp_path):
+    d, _ = synthetic
+    rep = tmp_path / "rep_robot1"
+    shutil.copytree(d, rep)
+    f = rep / "Robot1_Odometry.dat"
+    lines = f.read_text().splitlines(keepends=True)
+    head, data = lines[:4], lines[4:]
+    t, v, w = data[100].split("\t")
+    stale = f"{t}\t9.0\t9.0\n"  # an earlier command at the same instant: superseded
+    f.write_text("".join(head + data[:100] + [stale, stale] + data[100:]))
+    r = mrclam.read_mrclam(rep, odometry_delay=DELAY)
+    base = mrclam.read_mrclam(d, odometry_delay=DELAY)
+    assert r.counts["merged_repeated_odometry_rows"] == 2
+    assert base.counts["merged_repeated_odometry_rows"] == 0
+    np.testing.assert_array_equal(r.scenario.odometry, base.scenario.odometry)
+    back = list(head + data)
+    back[104], back[105] = back[105], back[104]
+    f.write_text("".join(back))
+    with pytest.raises(InputError, match=r"time goes backwards at data row 102 "
+                                         r"\(\d+\.\d{3} then \d+\.\d{3}\)") as exc:
+        mrclam.read_mrclam(rep, odometry_delay=DELAY)
+    assert "np.float64" not in str(exc.value)
+
+
+def test_range_bias_is_fitted_and_removed(synthetic, tmp_path):
+    d, _ = synthetic
+    biased = tmp_path / "bias_robot1"
+    shutil.copytree(d, biased)
+    f = biased / "Robot1_Measurement.dat"
+    lines = f.read_text().splitlines(keepends=True)
+    out = lines[:4]
+    for ln in lines[4:]:
+        t, b, r, br = ln.split("\t")
+        out.append(f"{t}\t{b}\t{float(r) + 0.1:.9f}\t{br}")
+    f.write_text("".join(out))
+    clean = mrclam.read_mrclam(d, odometry_delay=DELAY)
+    fixed = mrclam.read_mrclam(biased, odometry_delay=DELAY)
+    kept = mrclam.read_mrclam(biased, odometry_delay=DELAY, remove_range_bias=False)
+    assert fixed.fit["range_bias_removed_m"] == pytest.approx(0.1, abs=1e-4)
+    assert kept.fit["range_bias_removed_m"] == 0.0
+    np.testing.assert_allclose(fixed.scenario.observations.range,
+                               clean.scenario.observations.range, atol=2e-4)
+    assert fixed.scenario.sensor.sigma_range < 1e-3  # the bias no longer counts as noise
+    assert kept.scenario.sensor.sigma_range == pytest.approx(0.1, abs=2e-3)
+    assert fixed.scenario.recipe["remove_range_bias"] is True
+
+
+def test_mrclam_robot_sources():
+    from slamcmp import UsageError
+    from slamcmp.datasets.catalogue import mrclam_robot
+
+    assert mrclam_robot("data:mrclam") == 1 and mrclam_robot("data:mrclam:4") == 4
+    assert mrclam_robot("data:victoria") is None and mrclam_robot("loop") is None
+    for bad in ("data:mrclam:0", "data:mrclam:x", "data:mrclam:"):
+        with pytest.raises(UsageError, match="positive integer"):
+            mrclam_robot(bad)
+
+
+SHARED6 = REPO / ".." / "shared" / "data" / "mrclam6"
+
+
+@pytest.mark.skipif(not (SHARED6 / "Robot5_Odometry.dat").exists(),
+                    reason="MRCLAM dataset 6 (all robots) not at ../shared/data/mrclam6")
+def test_all_five_robots_of_dataset_6_load():
+    merged = []
+    for robot in range(1, 6):
+        r = mrclam.read_mrclam(SHARED6, robot=robot)
+        s = r.scenario
+        assert s.name == f"mrclam6_robot{robot}" and s.n_steps > 3500
+        assert len(s.observations) > 1000 and s.closures
+        assert abs(r.fit["range_bias_removed_m"]) < 0.1
+        assert 0.03 < s.sensor.sigma_range < 0.25 and 0.003 < s.sensor.sigma_bearing < 0.03
+        merged.append(r.counts["merged_repeated_odometry_rows"])
+    assert merged == [0, 1, 8, 10, 4]  # the repeats of robots 2-5 (README of the data)
+    with pytest.raises(InputError, match="several robots.*--robot N"):
+        mrclam.read_mrclam(SHARED6)

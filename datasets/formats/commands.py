@@ -51,12 +51,49 @@ def export_scenario(scenario: Scenario, fmt: str, out: str | Path) -> Path:
     raise UsageError(f"unknown export format {fmt!r} (one of {', '.join(EXPORT_FORMATS)})")
 
 
+def _mrclam_summary(m) -> list[str]:
+    """What an MRCLAM import kept, merged, dropped and fitted: one line each."""
+    c, f = m.counts, m.fit
+    return [
+        f"kept: {c['observations']} landmark observations of {c['measurement_rows']} "
+        f"measurement rows, {c['poses']} poses",
+        f"merged: {c['merged_repeated_odometry_rows']} odometry and "
+        f"{c['merged_repeated_groundtruth_rows']} ground-truth rows with a repeated time "
+        "(the last of each kept)",
+        f"dropped: {c['dropped_robot_rows']} sightings of other robots, "
+        f"{c['dropped_unknown_barcode_rows']} unknown barcodes, "
+        f"{c['dropped_outside_span_rows']} outside the time span, "
+        f"{c['dropped_at_pose0_rows']} at pose 0",
+        f"fitted on {f['fit_poses']} poses / {f['fit_observations']} observations: range bias "
+        f"{f['range_bias_removed_m']:+.3f} m (removed), sigma_range {f['sigma_range']:.3f} m, "
+        f"sigma_bearing {f['sigma_bearing']:.4f} rad, odometry delay "
+        f"{f['odometry_delay_s']:.2f} s, {100 * f['observation_outlier_fraction_3sigma']:.1f} % "
+        "of residuals beyond 3 sigma",
+    ]
+
+
 def cmd_import(args: argparse.Namespace) -> int:
     """``slamcmp dataset import FORMAT PATH --out DIR [--force]`` -> a native dataset folder."""
     from slamcmp.datasets.io import save_scenario
 
-    s = import_scenario(args.format, args.path)
+    lines: list[str] = []
+    mrclam_opts = {k: getattr(args, k, None) for k in ("robot", "fit_fraction")}
+    keep_bias = bool(getattr(args, "keep_range_bias", False))
+    if args.format != "mrclam" and (any(v is not None for v in mrclam_opts.values())
+                                    or keep_bias):
+        raise UsageError("--robot, --fit-fraction and --keep-range-bias are options of "
+                         "the mrclam import")
+    if args.format == "mrclam":
+        from slamcmp.datasets.formats.mrclam import read_mrclam
+
+        kw = {k: v for k, v in mrclam_opts.items() if v is not None}
+        m = read_mrclam(args.path, remove_range_bias=not keep_bias, **kw)
+        s, lines = m.scenario, _mrclam_summary(m)
+    else:
+        s = import_scenario(args.format, args.path)
     out = save_scenario(s, args.out, force=args.force)
+    for line in lines:
+        print(line)
     truth = "with ground truth" if s.poses_true is not None else "no ground truth"
     print(f"wrote {out}: {s.name} from {args.format}, {s.n_steps} steps, "
           f"{len(s.landmark_ids)} landmarks, {len(s.observations)} observations, {truth}")

@@ -36,10 +36,16 @@ How it becomes a Scenario (choices justified in docs/formats.md):
   on the fit window from the heading changes (``odometry_delay=None``) or given. Each
   measurement is moved from its own time to its pose time with the commanded motion in
   between (``align_measurements``).
-* Noise, fitted on the first ``fit_fraction`` of the poses (the rest stays an honest test):
-  the OdometryNoise fields by maximum likelihood of the right-perturbation residuals
-  n_k = (-)u_true_k (+) u_k (sigmas evaluated at the measured increments, as Q_k is);
-  sigma_range and sigma_bearing as the robust (1.4826 MAD) spread of z - h(x_true, l_true).
+* Repeated timestamps (robots 2-5 of dataset 6 repeat an odometry time 1 to 10 times): of the
+  rows with one time the last is kept, the others are counted as merged
+  (:func:`merge_repeated_times`); time going backwards is an error.
+* Noise, fitted on the first ``fit_fraction`` of the poses (default 1: the whole run; the
+  bearing spread of the first 20 % alone was 3x the whole run's on robot 1): the OdometryNoise
+  fields by maximum likelihood of the right-perturbation residuals n_k = (-)u_true_k (+) u_k
+  (sigmas evaluated at the measured increments, as Q_k is); the range bias as the median of
+  z_r - h_r(x_true, l_true), removed from every range (``remove_range_bias``); sigma_range and
+  sigma_bearing as the robust (1.4826 MAD) spread of the residuals, a bearing median left in
+  counting as noise.
 """
 
 from __future__ import annotations
@@ -59,7 +65,7 @@ from slamcmp.geometry import between, range_bearing, wrap_angle
 ENV_VAR = "SLAMCMP_MRCLAM"
 OFFICIAL_PAGE = "http://asrl.utias.utoronto.ca/datasets/mrclam/"
 DEFAULT_POSE_DT = 0.2
-DEFAULT_FIT_FRACTION = 0.2
+DEFAULT_FIT_FRACTION = 1.0
 PRIOR_COV = np.diag([1e-6, 1e-6, 1e-6])  # Vicon start pose: ~1 mm, ~1 mrad
 MAD_TO_SIGMA = 1.4826
 # ground-truth loop closures, scaled to the ~6 m x 9 m arena and ~0.1 m/s robot
@@ -116,7 +122,18 @@ def _check_increasing(path: Path, t: FloatArray, strict: bool) -> None:
     if bad.size:
         i = int(bad[0])
         raise InputError(f"{path}: time goes {'backwards or repeats' if strict else 'backwards'} "
-                         f"at data row {i + 2} ({t[i]!r} then {t[i + 1]!r})")
+                         f"at data row {i + 2} ({float(t[i]):.3f} then {float(t[i + 1]):.3f})")
+
+
+def merge_repeated_times(path: Path, a: FloatArray) -> tuple[FloatArray, int]:
+    """Rows of ``a`` (time first) with a time equal to the previous row's: the last of each
+    run of equal times is kept (a later command or fix at the same instant supersedes the
+    earlier one). Returns the rows and how many were merged away; InputError if time goes
+    backwards."""
+    _check_increasing(path, a[:, 0], strict=False)
+    last = np.ones(a.shape[0], dtype=bool)
+    last[:-1] = np.diff(a[:, 0]) > 0
+    return a[last], int(np.count_nonzero(~last))
 
 
 def integrate_unicycle(t: FloatArray, v: FloatArray, w: FloatArray,
@@ -295,7 +312,8 @@ def _robot_number(folder: Path, robot: int | None) -> int:
     if not nums:
         raise InputError(f"{folder}: no Robot<n>_Odometry.dat (not an MRCLAM folder?); "
                          f"{_how_to_get()}")
-    raise InputError(f"{folder}: several robots {nums}; choose one (robot=...)")
+    raise InputError(f"{folder}: several robots {nums}; choose one with --robot N "
+                     "(data:mrclam:N in a suite)")
 
 
 def read_mrclam(
@@ -307,6 +325,7 @@ def read_mrclam(
     robot: int | None = None,
     odometry_delay: float | None = None,
     align_measurements: bool = True,
+    remove_range_bias: bool = True,
 ) -> MrclamImport:
     """Load one robot of an MRCLAM folder (see the module docstring), with details."""
     folder = mrclam_path(path)
@@ -331,8 +350,8 @@ def read_mrclam(
     gt = read_table(f_gt, 4, ["time", "x", "y", "theta"])
     lm = read_table(f_lm, 5, ["subject", "x", "y", "x_sd", "y_sd"])
     bc = read_table(f_bc, 2, ["subject", "barcode"])
-    _check_increasing(f_odo, odo[:, 0], strict=True)
-    _check_increasing(f_gt, gt[:, 0], strict=True)
+    odo, merged_odo = merge_repeated_times(f_odo, odo)
+    gt, merged_gt = merge_repeated_times(f_gt, gt)
     _check_increasing(f_meas, meas[:, 0], strict=False)
     if np.any(meas[:, 2] <= 0):
         i = int(np.nonzero(meas[:, 2] <= 0)[0][0])
@@ -399,6 +418,8 @@ def read_mrclam(
         "dropped_unknown_barcode_rows": int(np.count_nonzero(unknown)),
         "dropped_outside_span_rows": int(np.count_nonzero(outside)),
         "dropped_at_pose0_rows": int(np.count_nonzero(at0)),
+        "merged_repeated_odometry_rows": merged_odo,
+        "merged_repeated_groundtruth_rows": merged_gt,
         "observations": len(observations),
         "poses": n + 1,
     }
@@ -415,8 +436,21 @@ def read_mrclam(
                          f"{fit_fraction:.0%} of the run; too few to fit the sensor noise")
     e = e_all[sel]
     med = np.median(e, axis=0)
+    bias = float(med[0]) if remove_range_bias else 0.0
+    if bias:
+        # the camera's ranges carry an offset (-0.02 to +0.07 m on dataset 6): estimated
+        # robustly and removed from every range, so that the zero-mean sensor model holds
+        new_range = observations.range - bias
+        if np.any(new_range <= 0):
+            raise InputError(f"{folder}: removing the range bias {bias:.3f} m leaves a range "
+                             f"<= 0 (min range {float(observations.range.min()):.3f} m)")
+        observations = Observations(step=observations.step, landmark_id=observations.landmark_id,
+                                    range=new_range, bearing=observations.bearing)
+        e_all = observation_residuals(observations, poses_true, lm_pos)
+        e = e_all[sel]
+        med = np.median(e, axis=0)
     spread = MAD_TO_SIGMA * np.median(np.abs(e - med), axis=0)
-    sigma = np.sqrt(med * med + spread * spread)  # zero-mean model: the bias counts as noise
+    sigma = np.sqrt(med * med + spread * spread)  # zero-mean model: a bias left counts as noise
     rms = np.sqrt(np.mean(e * e, axis=0))
     outliers = np.any(np.abs(e - med) > 3.0 * spread, axis=1)
     sensor = SensorSpec(
@@ -437,6 +471,7 @@ def read_mrclam(
         **{f"odometry_noise_{k_}": float(getattr(noise, k_))
            for k_ in OdometryNoise.__dataclass_fields__},
         "odometry_delay_s": float(delay),
+        "range_bias_removed_m": bias,
         "sigma_range": float(sigma[0]),
         "sigma_bearing": float(sigma[1]),
         "range_residual_median": float(med[0]),
@@ -446,7 +481,7 @@ def read_mrclam(
         "range_residual_rms": float(rms[0]),
         "bearing_residual_rms": float(rms[1]),
         "observation_outlier_fraction_3sigma": float(np.mean(outliers)),
-        # for information only (not used: the rest of the run is the test part)
+        # over the whole run, for information when the fit used only a part of it
         "range_residual_median_whole_run": float(np.median(e_all[:, 0])),
         "bearing_residual_median_whole_run": float(np.median(e_all[:, 1])),
         "range_residual_spread_whole_run": _spread(e_all[:, 0]),
@@ -466,6 +501,7 @@ def read_mrclam(
         "fit_fraction": float(fit_fraction),
         "t0_unix": float(T[0]),
         "align_measurements": bool(align_measurements),
+        "remove_range_bias": bool(remove_range_bias),
         "closure_min_gap_s": CLOSURE_MIN_GAP_S,
         "closure_min_gap_path_m": CLOSURE_MIN_GAP_PATH_M,
         "closure_window_s": CLOSURE_WINDOW_S,
@@ -504,6 +540,7 @@ def load_mrclam(
     robot: int | None = None,
     odometry_delay: float | None = None,
     align_measurements: bool = True,
+    remove_range_bias: bool = True,
 ) -> Scenario:
     """Load one robot of an MRCLAM folder into a Scenario (see :func:`read_mrclam`).
 
@@ -512,4 +549,5 @@ def load_mrclam(
     """
     return read_mrclam(path, pose_dt=pose_dt, max_time=max_time, fit_fraction=fit_fraction,
                        robot=robot, odometry_delay=odometry_delay,
-                       align_measurements=align_measurements).scenario
+                       align_measurements=align_measurements,
+                       remove_range_bias=remove_range_bias).scenario
