@@ -253,10 +253,9 @@ def load_source(
         from slamcmp.datasets.formats import mrclam
 
         path = mrclam.mrclam_path()
-        if source == "data:mrclam" and not (path is not None
-                                            and (path / "Robot1_Odometry.dat").exists()):
-            return mrclam.load_mrclam(path)  # the loader says what the folder lacks
-        return mrclam.load_mrclam(path, robot=robot)
+        has_robot = path is not None and (path / f"Robot{robot}_Odometry.dat").exists()
+        # without the robot's files the loader finds what the folder has, or says what it lacks
+        return mrclam.load_mrclam(path, robot=robot if has_robot else None)
     if source == "data:victoria":
         from slamcmp.datasets.formats import victoria
 

@@ -134,7 +134,7 @@ HEALTH: tuple[Column, ...] = (
     Column("nis", "NIS / dof", "", (ONLINE,), lambda *a: {}, _banded("nis_per_dof"), None,
            "nis_per_dof: the filter's summed NIS over its summed degrees of freedom, with the "
            "two-sided chi-square band of that sum (1 expected); not ranked"),
-    Column("gated", "gated", "%", (ONLINE,), *_gated[:1], _gated[1], None,
+    Column("gated", "gated", "%", (ONLINE,), *_gated, None,
            "gated_share: observations rejected by the gate or front end over those given; "
            "more than half marks the run diverged"),
     Column("chi2", "chi2 / dof", "", (FINAL,), lambda *a: {}, _banded("chi2_per_dof"), None,

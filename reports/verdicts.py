@@ -95,8 +95,7 @@ def ranked_estimators(data: RunData, sc: Scenario) -> tuple[list[str], dict[str,
     for e in sc.estimators:
         mine = [tr for (ee, _), tr in sc.trials.items() if ee == e and tr.ok]
         if mine and all(tr.diverged for tr in mine):
-            why = "; ".join(dict.fromkeys(r for tr in mine for r in tr.meta["health_reasons"]))
-            excluded[e] = "diverged (see above)" if why else "diverged"
+            excluded[e] = "diverged (see above)"  # the reasons head the report
         elif data.is_oracle(e):
             excluded[e] = "oracle reference"
         elif slam and _family(sc, e) == "localization":
