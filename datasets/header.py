@@ -20,9 +20,12 @@ import numpy as np
 
 from slamcmp import InputError
 from slamcmp.datasets.types import FloatArray, OdometryNoise, Scenario, SensorSpec
+from slamcmp.measurement import MODEL_NAMES
 
 #: The SensorSpec fields, in declaration order (the order the graph-file META lists them).
 SENSOR_FIELDS = tuple(f.name for f in dataclasses.fields(SensorSpec))
+#: The sensor fields that are text, not numbers.
+SENSOR_TEXT = ("model",)
 #: The OdometryNoise fields, in declaration order.
 NOISE_FIELDS = tuple(f.name for f in dataclasses.fields(OdometryNoise))
 #: Sensor fields a header must state (the others default to SensorSpec's values).
@@ -45,7 +48,7 @@ def scenario_header(s: Scenario) -> dict[str, Any]:
         "n_steps": s.n_steps,
         "prior_mean": [float(v) for v in s.prior_mean],
         "prior_cov": [[float(v) for v in row] for row in s.prior_cov],
-        "sensor": {f: float(getattr(s.sensor, f)) for f in SENSOR_FIELDS},
+        "sensor": sensor_dict(s.sensor),
         "odometry_noise": None if s.odometry_noise is None else
         {f: float(getattr(s.odometry_noise, f)) for f in NOISE_FIELDS},
         "closures": [
@@ -60,6 +63,12 @@ def scenario_header(s: Scenario) -> dict[str, Any]:
         ],
         "recipe": s.recipe,
     }
+
+
+def sensor_dict(sensor: SensorSpec) -> dict[str, Any]:
+    """Every SensorSpec field as a JSON value (numbers as floats, the model name as text)."""
+    return {f: getattr(sensor, f) if f in SENSOR_TEXT else float(getattr(sensor, f))
+            for f in SENSOR_FIELDS}
 
 
 # ----------------------------------------------------------------------------------------
@@ -130,11 +139,18 @@ def sensor_from_dict(where: object, d: Any) -> SensorSpec:
     unknown = [k for k in d if k not in SENSOR_FIELDS]
     if unknown:
         raise field_error(where, f"sensor.{unknown[0]}", d[unknown[0]], "unknown field")
-    vals = {f: number(where, d, f, "sensor.") for f in SENSOR_FIELDS
-            if f in d or f in SENSOR_REQUIRED}
-    for f in SENSOR_REQUIRED:
-        if vals[f] <= 0:
+    vals: dict[str, Any] = {f: number(where, d, f, "sensor.") for f in SENSOR_FIELDS
+                            if f not in SENSOR_TEXT and (f in d or f in SENSOR_REQUIRED)}
+    for f in SENSOR_REQUIRED + ("sigma_x", "sigma_y"):
+        if f in vals and vals[f] <= 0:
             raise field_error(where, f"sensor.{f}", vals[f], "must be positive")
+    if "model" in d:
+        if d["model"] not in MODEL_NAMES:
+            raise field_error(where, "sensor.model", d["model"],
+                              f"must be one of {', '.join(MODEL_NAMES)}")
+        vals["model"] = d["model"]
+    if not -1 < vals.get("corr_xy", 0.0) < 1:
+        raise field_error(where, "sensor.corr_xy", vals["corr_xy"], "must be in (-1, 1)")
     s = SensorSpec(**vals)
     if not 0 <= s.min_range < s.max_range:
         raise field_error(where, "sensor.min_range", s.min_range,

@@ -7,9 +7,16 @@ See docs/dataset-format.md for the full description (written for users who write
     scenario.json        schema_version, name, seed, dt, source, prior, sensor, odometry_noise,
                          closures, landmark_events, recipe
     odometry.csv         step,dx,dy,dtheta,q_xx,q_xy,q_xt,q_yy,q_yt,q_tt     (steps 1..N)
-    observations.csv     step,landmark_id,range,bearing                     (step in 1..N)
+    observations.csv     step,landmark_id,range,bearing[,sigma_range,sigma_bearing]
+                         or, under the point model (sensor.model = "point"),
+                         step,landmark_id,x,y[,r_xx,r_xy,r_yy]               (step in 0..N)
     ground_truth.csv     step,x,y,theta              optional               (steps 0..N)
     landmarks.csv        landmark_id,x,y             optional
+
+Schema version 2 (written since the point model and step 0 came): the sensor names its model;
+observations may be made at step 0 (the prior pose); the optional noise columns give each
+observation its own covariance (all rows or none). Version 1 folders (range-bearing, steps
+1..N, the sensor's R for every row) are still read.
 
 Floats are written with ``%.17g`` (and JSON floats with ``repr``), so save -> load gives the
 same bits back; JSON keys are sorted, so the same scenario always gives the same bytes.
@@ -44,9 +51,12 @@ from slamcmp.datasets.types import (
     LandmarkEvent,
     Observations,
     Scenario,
+    SensorSpec,
 )
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+#: The versions this slamcmp reads.
+READABLE_VERSIONS = (1, 2)
 HEADER = "scenario.json"
 ODOMETRY = "odometry.csv"
 OBSERVATIONS = "observations.csv"
@@ -55,6 +65,10 @@ LANDMARKS = "landmarks.csv"
 
 ODOMETRY_COLUMNS = ["step", "dx", "dy", "dtheta", "q_xx", "q_xy", "q_xt", "q_yy", "q_yt", "q_tt"]
 OBSERVATION_COLUMNS = ["step", "landmark_id", "range", "bearing"]
+#: Measurement and optional noise columns of observations.csv, per measurement model.
+MEASUREMENT_COLUMNS = {"range-bearing": ("range", "bearing"), "point": ("x", "y")}
+NOISE_COLUMNS = {"range-bearing": ("sigma_range", "sigma_bearing"),
+                 "point": ("r_xx", "r_xy", "r_yy")}
 GROUND_TRUTH_COLUMNS = ["step", "x", "y", "theta"]
 LANDMARK_COLUMNS = ["landmark_id", "x", "y"]
 _Q_INDEX = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
@@ -67,6 +81,25 @@ _Q_INDEX = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
 def _csv(columns: list[str], data: dict[str, np.ndarray]) -> str:
     df = pd.DataFrame({c: data[c] for c in columns}, columns=columns)
     return df.to_csv(index=False, float_format="%.17g", lineterminator="\n")
+
+
+def observation_table(s: Scenario) -> tuple[list[str], dict[str, np.ndarray]]:
+    """The columns and data of observations.csv: step, landmark_id, the two measurement
+    columns of the sensor's model, and its noise columns when the observations carry their
+    own covariances (sigmas for range-bearing, the three distinct entries of R for point)."""
+    o, model = s.observations, s.sensor.model
+    a, b = MEASUREMENT_COLUMNS[model]
+    cols = ["step", "landmark_id", a, b]
+    data = {"step": o.step, "landmark_id": o.landmark_id, a: o.z[:, 0], b: o.z[:, 1]}
+    if o.cov is not None:
+        noise = NOISE_COLUMNS[model]
+        cols += list(noise)
+        if model == "range-bearing":
+            data[noise[0]] = np.sqrt(o.cov[:, 0, 0])
+            data[noise[1]] = np.sqrt(o.cov[:, 1, 1])
+        else:
+            data.update(r_xx=o.cov[:, 0, 0], r_xy=o.cov[:, 0, 1], r_yy=o.cov[:, 1, 1])
+    return cols, data
 
 
 def header_dict(s: Scenario) -> dict[str, Any]:
@@ -95,9 +128,7 @@ def save_scenario(scenario: Scenario, out_dir: str | Path, *, force: bool = Fals
     for name, (i, j) in zip(ODOMETRY_COLUMNS[4:], _Q_INDEX, strict=True):
         odo[name] = s.odometry_cov[:, i, j]
     files[ODOMETRY] = _csv(ODOMETRY_COLUMNS, odo)
-    o = s.observations
-    files[OBSERVATIONS] = _csv(OBSERVATION_COLUMNS, {"step": o.step, "landmark_id": o.landmark_id,
-                                                     "range": o.range, "bearing": o.bearing})
+    files[OBSERVATIONS] = _csv(*observation_table(s))
     if s.poses_true is not None:
         P = s.poses_true
         files[GROUND_TRUTH] = _csv(GROUND_TRUTH_COLUMNS, {
@@ -237,9 +268,12 @@ def _header(path: Path) -> dict[str, Any]:
     if not isinstance(h, dict):
         raise InputError(f"{path}: expected a JSON object")
     v = h.get("schema_version")
-    if v != SCHEMA_VERSION:
-        raise field_error(path, "schema_version", v,
-                          f"unknown schema version (this slamcmp reads {SCHEMA_VERSION})")
+    if v not in READABLE_VERSIONS or isinstance(v, bool):
+        raise field_error(path, "schema_version", v, "unknown schema version (this slamcmp "
+                          f"reads {', '.join(map(str, READABLE_VERSIONS))})")
+    if v == 1 and isinstance(h.get("sensor"), dict) and "model" in h["sensor"]:
+        raise field_error(path, "sensor.model", h["sensor"]["model"],
+                          "needs schema_version 2 (version 1 is range-bearing only)")
     return h
 
 
@@ -301,39 +335,8 @@ def load_scenario(folder: str | Path) -> Scenario:
         i = int(bad[0])
         raise t.fail(i, "q_xx..q_tt", Q[i].tolist(), "covariance is not positive definite")
 
-    # observations
-    t = _Table(d / OBSERVATIONS, OBSERVATION_COLUMNS, rows.get(OBSERVATIONS))
-    ost = t.ints("step")
-    bad = np.flatnonzero((ost < 1) | (ost > N))
-    if bad.size:
-        i = int(bad[0])
-        raise t.fail(i, "step", int(ost[i]), f"no such step (odometry has steps 1..{N})")
-    lid = t.ints("landmark_id")
-    bad = np.flatnonzero(lid < -1)
-    if bad.size:
-        i = int(bad[0])
-        raise t.fail(i, "landmark_id", int(lid[i]), "must be >= 0, or -1 for a spurious detection")
-    rng_ = t.floats("range")
-    bad = np.flatnonzero(rng_ <= 0)
-    if bad.size:
-        i = int(bad[0])
-        raise t.fail(i, "range", float(rng_[i]), "must be positive")
-    brg = t.floats("bearing")
-    bad = np.flatnonzero(np.abs(brg) > math.pi + 1e-9)
-    if bad.size:
-        i = int(bad[0])
-        raise t.fail(i, "bearing", float(brg[i]), "must be in [-pi, pi] (radians)")
-    t.check_count()
-    order = np.lexsort((brg, rng_, lid, ost))
-    same = np.flatnonzero((np.diff(ost[order]) == 0) & (np.diff(lid[order]) == 0)
-                          & (np.diff(rng_[order]) == 0) & (np.diff(brg[order]) == 0))
-    if same.size:
-        i = int(max(order[same[0]], order[same[0] + 1]))
-        raise t.fail(i, "row", ",".join(t.df.iloc[i].tolist()),
-                     f"duplicate of line {int(min(order[same[0]], order[same[0] + 1])) + 2}")
-    order = np.lexsort((lid, ost))  # by step, then landmark id; stable
-    obs = Observations(step=ost[order], landmark_id=lid[order], range=rng_[order],
-                       bearing=brg[order])
+    t, obs = _observations(d, rows.get(OBSERVATIONS), N, sensor, int(h["schema_version"]))
+    lid = obs.landmark_id
 
     # optional ground truth and landmarks
     poses = None
@@ -382,6 +385,85 @@ def load_scenario(folder: str | Path) -> Scenario:
         poses_true=poses, landmark_ids=ids, landmarks_true=lms, closures=closures,
         landmark_events=events, recipe=recipe, source=str(source),
     )
+
+
+def _observations(d: Path, rows: int | None, N: int, sensor: SensorSpec, version: int
+                  ) -> tuple[_Table, Observations]:
+    """observations.csv, checked row by row (its table and the Observations, sorted by step,
+    then landmark id)."""
+    model = sensor.model
+    zc = MEASUREMENT_COLUMNS[model]
+    t = _Table(d / OBSERVATIONS, ["step", "landmark_id", *zc], rows)
+    ost = t.ints("step")
+    first = 0 if version >= 2 else 1
+    bad = np.flatnonzero((ost < first) | (ost > N))
+    if bad.size:
+        i = int(bad[0])
+        why = f"no such step (odometry has steps 1..{N}; 0 is the prior pose)" if first == 0 \
+            else f"no such step (odometry has steps 1..{N}; step 0 needs schema_version 2)"
+        raise t.fail(i, "step", int(ost[i]), why)
+    lid = t.ints("landmark_id")
+    bad = np.flatnonzero(lid < -1)
+    if bad.size:
+        i = int(bad[0])
+        raise t.fail(i, "landmark_id", int(lid[i]), "must be >= 0, or -1 for a spurious detection")
+    z = np.column_stack([t.floats(c) for c in zc]).reshape(-1, 2)
+    if model == "range-bearing":
+        bad = np.flatnonzero(z[:, 0] <= 0)
+        if bad.size:
+            i = int(bad[0])
+            raise t.fail(i, "range", float(z[i, 0]), "must be positive")
+        bad = np.flatnonzero(np.abs(z[:, 1]) > math.pi + 1e-9)
+        if bad.size:
+            i = int(bad[0])
+            raise t.fail(i, "bearing", float(z[i, 1]), "must be in [-pi, pi] (radians)")
+    cov = _observation_noise(t, model, version)
+    t.check_count()
+    order = np.lexsort((z[:, 1], z[:, 0], lid, ost))
+    same = np.flatnonzero((np.diff(ost[order]) == 0) & (np.diff(lid[order]) == 0)
+                          & np.all(np.diff(z[order], axis=0) == 0, axis=1))
+    if same.size:
+        i = int(max(order[same[0]], order[same[0] + 1]))
+        raise t.fail(i, "row", ",".join(t.df.iloc[i].tolist()),
+                     f"duplicate of line {int(min(order[same[0]], order[same[0] + 1])) + 2}")
+    order = np.lexsort((lid, ost))  # by step, then landmark id; stable
+    return t, Observations(step=ost[order], landmark_id=lid[order], z=z[order],
+                           cov=None if cov is None else cov[order])
+
+
+def _observation_noise(t: _Table, model: str, version: int) -> FloatArray | None:
+    """The per-observation covariances (K, 2, 2) from the noise columns, or None when the file
+    has none; all of a model's noise columns or none, each row a valid covariance."""
+    cols = NOISE_COLUMNS[model]
+    have = [c for c in cols if c in t.df.columns]
+    if not have:
+        return None
+    if version < 2:
+        raise InputError(f"{t.path}: column {have[0]!r} needs schema_version 2")
+    if len(have) != len(cols):
+        missing = [c for c in cols if c not in have]
+        raise InputError(f"{t.path}: noise column {have[0]!r} without {missing[0]!r} (give "
+                         f"all of {', '.join(cols)} or none)")
+    v = {c: t.floats(c) for c in cols}
+    K = len(t)
+    cov = np.zeros((K, 2, 2))
+    if model == "range-bearing":
+        for c in cols:
+            bad = np.flatnonzero(v[c] <= 0)
+            if bad.size:
+                i = int(bad[0])
+                raise t.fail(i, c, float(v[c][i]), "must be positive")
+        cov[:, 0, 0], cov[:, 1, 1] = v["sigma_range"] ** 2, v["sigma_bearing"] ** 2
+        return cov
+    cov[:, 0, 0], cov[:, 1, 1] = v["r_xx"], v["r_yy"]
+    cov[:, 0, 1] = cov[:, 1, 0] = v["r_xy"]
+    bad = np.flatnonzero((cov[:, 0, 0] <= 0) | (cov[:, 1, 1] <= 0)
+                         | (cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] ** 2 <= 0))
+    if bad.size:
+        i = int(bad[0])
+        raise t.fail(i, "r_xx,r_xy,r_yy", [float(v[c][i]) for c in cols],
+                     "not a positive definite covariance")
+    return cov
 
 
 def _recorded_rows(hp: Path, h: dict, d: Path) -> dict[str, int]:

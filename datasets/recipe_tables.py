@@ -26,6 +26,7 @@ from typing import Any
 from slamcmp import validate
 from slamcmp.datasets import trajectories
 from slamcmp.datasets.types import OdometryNoise, SensorSpec
+from slamcmp.measurement import MODEL_NAMES
 from slamcmp.validate import OptionError, invalid, option
 
 # Parameters of each trajectory kind and their defaults.
@@ -230,8 +231,9 @@ class SensorParams:
     """Sensor as a recipe states it (field of view in degrees); :meth:`spec` gives SensorSpec.
 
     max_range, min_range [m]; fov_deg: full field of view centred on the heading [deg];
-    sigma_range [m], sigma_bearing [rad]; detection_prob per visible landmark per step;
-    spurious_rate: mean clutter detections per step (Poisson).
+    model: "range-bearing" (sigma_range [m], sigma_bearing [rad]) or "point", the landmark's
+    position in the robot frame (sigma_x, sigma_y [m], correlation corr_xy); detection_prob per
+    visible landmark per step; spurious_rate: mean clutter detections per step (Poisson).
     Stress (outliers; not part of SensorSpec, an estimator is not told): outlier_id_rate, the
     fraction of landmark observations reported with a wrong id (another landmark's, uniform);
     outlier_gross_rate, the fraction reported with a gross error (range uniform in
@@ -243,6 +245,10 @@ class SensorParams:
     fov_deg: float = option(360.0, gt=0.0, le=360.0)
     sigma_range: float = option(0.05, gt=0.0)
     sigma_bearing: float = option(0.02, gt=0.0, lt=math.pi)
+    model: str = option("range-bearing", choices=MODEL_NAMES)
+    sigma_x: float = option(0.1, gt=0.0)
+    sigma_y: float = option(0.1, gt=0.0)
+    corr_xy: float = option(0.0, gt=-1.0, lt=1.0)
     detection_prob: float = option(1.0, gt=0.0, le=1.0)
     spurious_rate: float = option(0.0, ge=0.0)
     outlier_id_rate: float = option(0.0, ge=0.0, le=1.0)
@@ -250,7 +256,7 @@ class SensorParams:
 
     def check(self) -> None:
         check_finite(self)
-        if self.min_range < 5.0 * self.sigma_range:
+        if self.model == "range-bearing" and self.min_range < 5.0 * self.sigma_range:
             raise invalid(
                 "min_range", self.min_range,
                 f"must be >= 5 sigma_range = {5.0 * self.sigma_range:g} "
@@ -268,6 +274,10 @@ class SensorParams:
             fov=math.radians(self.fov_deg),
             detection_prob=self.detection_prob,
             spurious_rate=self.spurious_rate,
+            model=self.model,
+            sigma_x=self.sigma_x,
+            sigma_y=self.sigma_y,
+            corr_xy=self.corr_xy,
         )
 
 

@@ -11,7 +11,9 @@ Models (the recipe sets every parameter):
   step k (after the landmark events up to k) with min_range <= r <= max_range and
   |bearing| <= fov / 2 is detected with probability ``detection_prob`` and reported as
   z = h(x_k, l) + v, v ~ N(0, R), R = diag(sigma_r^2, sigma_b^2), bearing wrapped. A noisy range
-  <= 0 is not reported (min_range >= 5 sigma_range makes that a < 3e-7 event). Spurious
+  <= 0 is not reported (min_range >= 5 sigma_range makes that a < 3e-7 event). Under the point
+  model (``sensor.model = "point"``) z = C(theta_k)^T (l - p_k) + v, v ~ N(0, R_xy), with the
+  same visibility test and draws (the normals coloured by the Cholesky factor of R_xy). Spurious
   detections: Poisson(spurious_rate) per step, landmark_id = -1, uniform over the area of the
   field of view between min_range and max_range. Rows are sorted by step, then landmark id
   (spurious first, in draw order).
@@ -152,9 +154,11 @@ def stress_observations(obs: Observations, n_landmarks: int, sensor, rng: np.ran
         if u2 < sensor.outlier_gross_rate:
             r[row] = rng.uniform(sensor.min_range, sensor.max_range)
             b[row] = float(geo.wrap_angle((rng.random() - 0.5) * fov))
+            if sensor.model == "point":  # the same gross error as a robot-frame position
+                r[row], b[row] = r[row] * math.cos(b[row]), r[row] * math.sin(b[row])
     order = np.lexsort((ids, obs.step))  # rows stay sorted by step, then id (clutter first)
-    return Observations(step=obs.step[order], landmark_id=ids[order], range=r[order],
-                        bearing=b[order])
+    return Observations(step=obs.step[order], landmark_id=ids[order],
+                        z=np.column_stack([r[order], b[order]]))
 
 
 def place_landmarks(
@@ -206,7 +210,7 @@ def observe(
     sensor: SensorSpec,
     rng: np.random.Generator,
 ) -> Observations:
-    """Range-bearing observations from poses 1..N of landmarks L (M, 2) (model: module doc).
+    """Observations from poses 1..N of landmarks L (M, 2) in the sensor's model (module doc).
 
     Per step the draws are, in order: detection uniforms (one per visible landmark, ascending
     id), measurement normals ((m, 2), same landmarks), the Poisson clutter count, the clutter
@@ -218,6 +222,11 @@ def observe(
     by_step = sorted(events, key=lambda e: e.step)
     ei = 0
     sig = np.array([sensor.sigma_range, sensor.sigma_bearing])
+    point = sensor.model == "point"
+    model = sensor.measurement
+    chol = np.linalg.cholesky(sensor.R)
+    if point:
+        sig = np.ones(2)  # unit normals, coloured by the Cholesky factor of R_xy
     all_around = sensor.fov >= 2.0 * math.pi
     half = sensor.fov / 2.0
     r2max = sensor.max_range**2
@@ -250,7 +259,14 @@ def observe(
         # clutter: uniform over the annular sector's area
         cr = np.sqrt(sensor.min_range**2 + cu[:, 0] * (sensor.max_range**2 - sensor.min_range**2))
         cb = np.asarray(geo.wrap_angle((cu[:, 1] - 0.5) * sensor.fov), dtype=np.float64)
-        if m:
+        if point:
+            # the landmark's position in the robot frame, z = C^T (l - p) + n, n ~ N(0, R_xy)
+            cr, cb = cr * np.cos(cb), cr * np.sin(cb)
+        if m and point:
+            Z = model.predict(x, pos[np.asarray(vis_ids)])[0] + v @ chol.T
+            ids_k = np.asarray(vis_ids, dtype=np.int64)[det]
+            r_k, b_k = Z[det, 0], Z[det, 1]
+        elif m:
             Z = np.array(zs) + v
             keep = det & (Z[:, 0] > 0.0)
             ids_k = np.asarray(vis_ids, dtype=np.int64)[keep]
@@ -267,8 +283,7 @@ def observe(
     return Observations(
         step=cat(steps, np.int64),
         landmark_id=cat(lids, np.int64),
-        range=cat(rs, np.float64),
-        bearing=cat(bs, np.float64),
+        z=np.column_stack([cat(rs, np.float64), cat(bs, np.float64)]),
     )
 
 

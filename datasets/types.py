@@ -3,12 +3,15 @@
 Conventions (see docs/conventions.md):
 
 * Steps are numbered k = 1..N. Step k carries the odometry increment u_{k-1} from pose k-1 to
-  pose k and the observations made at pose k. Pose 0 is the prior pose; nothing is observed there.
+  pose k and the observations made at pose k. Pose 0 is the prior pose; what is observed there
+  forms step 0 (no motion).
 * Poses are ``[x, y, theta]`` float64, world frame, metres / radians, theta in (-pi, pi].
 * Odometry u_k is a body-frame increment drawn as u_true (+) n, n ~ N(0, Q_k) (right
   perturbation, the same convention as GTSAM's BetweenFactorPose2).
-* Observations are (step, landmark_id, range [m], bearing [rad]); R = diag(sigma_r^2,
-  sigma_b^2). A spurious detection (clutter) has landmark_id = -1.
+* Observations are (step, landmark_id, z) with z = [range [m], bearing [rad]] and R =
+  diag(sigma_r^2, sigma_b^2), or z = the landmark's position in the robot frame under the point
+  model (:mod:`slamcmp.measurement`); a covariance per observation is optional. A spurious
+  detection (clutter) has landmark_id = -1.
 """
 
 from __future__ import annotations
@@ -18,6 +21,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from slamcmp.measurement import MeasurementModel
+from slamcmp.measurement import model as measurement_model
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -57,12 +63,15 @@ class OdometryNoise:
 
 @dataclass(frozen=True)
 class SensorSpec:
-    """Range-bearing sensor: noise, limits and imperfections.
+    """Landmark sensor: measurement model, noise, limits and imperfections.
 
-    sigma_range [m], sigma_bearing [rad], max_range [m], fov [rad] (full field of view centred
-    on the heading; 2 pi means all around), detection_prob (per visible landmark per step),
-    spurious_rate (mean number of clutter detections per step, Poisson, uniform in the field of
-    view and range).
+    model: "range-bearing" (z = [range, bearing], R = diag(sigma_range^2, sigma_bearing^2)) or
+    "point" (z = the landmark's position in the robot frame, R = [[sigma_x^2, c], [c,
+    sigma_y^2]] with c = corr_xy sigma_x sigma_y; :mod:`slamcmp.measurement`). The sigmas of
+    the other model are unused. max_range / min_range [m] and fov [rad] (full field of view
+    centred on the heading; 2 pi means all around) limit what is seen under either model;
+    detection_prob (per visible landmark per step), spurious_rate (mean number of clutter
+    detections per step, Poisson, uniform in the field of view and range).
     """
 
     sigma_range: float = 0.1
@@ -72,11 +81,24 @@ class SensorSpec:
     fov: float = 2.0 * np.pi
     detection_prob: float = 1.0
     spurious_rate: float = 0.0
+    model: str = "range-bearing"
+    sigma_x: float = 0.1
+    sigma_y: float = 0.1
+    corr_xy: float = 0.0
 
     @property
     def R(self) -> FloatArray:
-        """Measurement covariance diag(sigma_r^2, sigma_b^2), order [range, bearing]."""
+        """The measurement covariance of the model: diag(sigma_r^2, sigma_b^2) in the order
+        [range, bearing], or the 2x2 point covariance in the order [x, y] (robot frame)."""
+        if self.model == "point":
+            c = self.corr_xy * self.sigma_x * self.sigma_y
+            return np.array([[self.sigma_x**2, c], [c, self.sigma_y**2]])
         return np.diag([self.sigma_range**2, self.sigma_bearing**2])
+
+    @property
+    def measurement(self) -> MeasurementModel:
+        """The measurement model object (h, Jacobians, inverse, residual)."""
+        return measurement_model(self.model)
 
 
 @dataclass(frozen=True)
@@ -104,16 +126,39 @@ class LandmarkEvent:
 class Observations:
     """All observations of a scenario, one row each, sorted by step.
 
-    step (K,) int in 1..N; landmark_id (K,) int (-1 = spurious); range (K,) m; bearing (K,) rad.
+    step (K,) int in 0..N (step 0: made at the prior pose, before any motion); landmark_id (K,)
+    int (-1 = spurious); z (K, 2): the measurement in the sensor's model ([range m, bearing rad]
+    or [x, y] m in the robot frame); cov (K, 2, 2) or None: a covariance per observation (None:
+    the sensor's R holds for every row).
     """
 
     step: IntArray
     landmark_id: IntArray
-    range: FloatArray
-    bearing: FloatArray
+    z: FloatArray
+    cov: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.step.shape[0])
+
+    @property
+    def range(self) -> FloatArray:
+        """z[:, 0]: the range [m] under the range-bearing model."""
+        return self.z[:, 0]
+
+    @property
+    def bearing(self) -> FloatArray:
+        """z[:, 1]: the bearing [rad] under the range-bearing model."""
+        return self.z[:, 1]
+
+    @staticmethod
+    def empty() -> Observations:
+        return Observations(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
+                            np.zeros((0, 2)))
+
+    def take(self, rows: Any) -> Observations:
+        """The observations at ``rows`` (an index array or boolean mask), in that order."""
+        return Observations(self.step[rows], self.landmark_id[rows], self.z[rows],
+                            None if self.cov is None else self.cov[rows])
 
 
 @dataclass(frozen=True)
@@ -161,19 +206,34 @@ class ScenarioInfo:
 @dataclass(frozen=True)
 class Step:
     """One step k: odometry from pose k-1 to k (body frame, (3,), covariance Q (3x3)) and the
-    observations made at pose k (arrays of equal length m >= 0)."""
+    observations made at pose k: landmark_id (m,), z (m, 2) in the sensor's model, cov (m, 2, 2)
+    per observation or None (the sensor's R holds).
+
+    Step 0 (yielded only when something was observed at the prior pose) has no motion: its
+    odometry and odometry_cov are zero and an estimator updates without predicting.
+    """
 
     k: int
     odometry: FloatArray
     odometry_cov: FloatArray
     landmark_id: IntArray
-    range: FloatArray
-    bearing: FloatArray
+    z: FloatArray
+    cov: FloatArray | None = None
 
     @property
-    def z(self) -> FloatArray:
-        """Observations as an (m, 2) array [range, bearing]."""
-        return np.column_stack([self.range, self.bearing])
+    def range(self) -> FloatArray:
+        """z[:, 0]: the ranges [m] under the range-bearing model."""
+        return self.z[:, 0]
+
+    @property
+    def bearing(self) -> FloatArray:
+        """z[:, 1]: the bearings [rad] under the range-bearing model."""
+        return self.z[:, 1]
+
+    def R(self, i: int, default: FloatArray) -> FloatArray:
+        """The covariance of observation i: its own when the data gives one, else ``default``
+        (the sensor's R)."""
+        return default if self.cov is None else self.cov[i]
 
 
 @dataclass(frozen=True)
@@ -226,19 +286,26 @@ class Scenario:
             known_map=None if self.known_map is None else self.known_map.copy(),
         )
 
+    @property
+    def observes_at_start(self) -> bool:
+        """True when some observations were made at the prior pose (step 0)."""
+        return bool(len(self.observations)) and int(self.observations.step[0]) == 0
+
     def steps(self):  # -> Iterator[Step]
-        """Yield Step 1..N in order (observations grouped by step)."""
+        """Yield Step 0 (only when something was observed at the prior pose), then 1..N in
+        order (observations grouped by step)."""
         obs = self.observations
-        bounds = np.searchsorted(obs.step, np.arange(1, self.n_steps + 2))
-        for k in range(1, self.n_steps + 1):
-            lo, hi = bounds[k - 1], bounds[k]
+        bounds = np.searchsorted(obs.step, np.arange(0, self.n_steps + 2))
+        first = 0 if self.observes_at_start else 1
+        for k in range(first, self.n_steps + 1):
+            lo, hi = bounds[k], bounds[k + 1]
             yield Step(
                 k=k,
-                odometry=self.odometry[k - 1],
-                odometry_cov=self.odometry_cov[k - 1],
+                odometry=self.odometry[k - 1] if k else np.zeros(3),
+                odometry_cov=self.odometry_cov[k - 1] if k else np.zeros((3, 3)),
                 landmark_id=obs.landmark_id[lo:hi],
-                range=obs.range[lo:hi],
-                bearing=obs.bearing[lo:hi],
+                z=obs.z[lo:hi],
+                cov=None if obs.cov is None else obs.cov[lo:hi],
             )
 
     def landmarks_at(self, step: int) -> dict[int, FloatArray]:

@@ -46,6 +46,7 @@ from scipy.stats import chi2
 
 from slamcmp import geometry as geo
 from slamcmp.datasets.types import SPURIOUS_ID, FloatArray, IntArray
+from slamcmp.measurement import RANGE_BEARING, MeasurementModel
 
 METHODS = ("known", "nn", "jcbb")
 
@@ -54,8 +55,9 @@ METHODS = ("known", "nn", "jcbb")
 class Prediction:
     """The predicted measurements of m candidate landmarks at the current pose.
 
-    zhat (m, 2) [range m, bearing rad]; Sinv (m, 2, 2) the inverse of each individual
-    innovation covariance S_i = H_i P H_i^T + R. For the joint test (jcbb) also: Hr (m, 2, 3)
+    zhat (m, 2) in the measurement model ([range m, bearing rad] by default; ``angular`` says
+    which components are angles, wrapped in innovations); Sinv (m, 2, 2) the inverse of each
+    individual innovation covariance S_i = H_i P H_i^T + R. For the joint test (jcbb) also: Hr (m, 2, 3)
     and Hl (m, 2, 2) the Jacobians of h at the robot pose and at landmark i, P (3 + 2m, 3 + 2m)
     the joint covariance of [pose (world frame), l_1, ..., l_m], R (2, 2) the declared sensor
     covariance (None for a prediction made for nearest neighbour only, as the EKF's).
@@ -67,6 +69,7 @@ class Prediction:
     Hl: FloatArray | None = None
     P: FloatArray | None = None
     R: FloatArray | None = None
+    angular: tuple[bool, bool] = (False, True)
 
     @property
     def m(self) -> int:
@@ -87,19 +90,20 @@ def range_bearing_jacobians(pose: FloatArray, L: FloatArray) -> tuple[FloatArray
     return zhat, Hr, Hl
 
 
-def prediction(pose: FloatArray, L: FloatArray, P: FloatArray, R: FloatArray) -> Prediction:
+def prediction(pose: FloatArray, L: FloatArray, P: FloatArray, R: FloatArray,
+               model: MeasurementModel = RANGE_BEARING) -> Prediction:
     """The :class:`Prediction` of landmarks L (m, 2) from pose (3,) with the joint covariance
-    P (3 + 2m, 3 + 2m) of [pose, landmarks] and sensor covariance R (2, 2)."""
+    P (3 + 2m, 3 + 2m) of [pose, landmarks] and sensor covariance R (2, 2), under ``model``."""
     L = np.asarray(L, dtype=np.float64).reshape(-1, 2)
     m = L.shape[0]
-    zhat, Hr, Hl = range_bearing_jacobians(np.asarray(pose, dtype=np.float64), L)
+    zhat, Hr, Hl = model.predict(np.asarray(pose, dtype=np.float64), L)
     S = np.empty((m, 2, 2))
     for i in range(m):
         H = _row_block(Hr[i], Hl[i], i, m)
         S[i] = H @ P @ H.T + R
     Sinv = np.linalg.inv(S) if m else np.zeros((0, 2, 2))
     return Prediction(zhat, Sinv, Hr, Hl, np.asarray(P, dtype=np.float64),
-                      np.asarray(R, dtype=np.float64))
+                      np.asarray(R, dtype=np.float64), model.angular)
 
 
 def _row_block(Hr: FloatArray, Hl: FloatArray, i: int, m: int) -> FloatArray:
@@ -112,8 +116,15 @@ def _row_block(Hr: FloatArray, Hl: FloatArray, i: int, m: int) -> FloatArray:
 
 def innovations(z: FloatArray, pred: Prediction) -> FloatArray:
     """v (n, m, 2): z_j - zhat_i for every observation j and candidate i, bearing wrapped."""
-    v = np.asarray(z, dtype=np.float64)[:, None, :] - pred.zhat[None, :, :]
-    v[:, :, 1] = geo.wrap_angle(v[:, :, 1])
+    return _wrapped(np.asarray(z, dtype=np.float64)[:, None, :] - pred.zhat[None, :, :],
+                    pred.angular)
+
+
+def _wrapped(v: FloatArray, angular: tuple[bool, bool]) -> FloatArray:
+    """v with its angular components (last axis) wrapped, in place."""
+    for c, ang in enumerate(angular):
+        if ang:
+            v[..., c] = geo.wrap_angle(v[..., c])
     return v
 
 
@@ -122,8 +133,7 @@ def individual_d2(z: FloatArray, pred: Prediction) -> FloatArray:
     z = np.asarray(z, dtype=np.float64).reshape(-1, 2)
     out = np.empty((z.shape[0], pred.m))
     for j in range(z.shape[0]):  # the arithmetic of the EKF's nearest neighbour, row by row
-        v = z[j] - pred.zhat
-        v[:, 1] = geo.wrap_angle(v[:, 1])
+        v = _wrapped(z[j] - pred.zhat, pred.angular)
         out[j] = np.einsum("li,lij,lj->l", v, pred.Sinv, v)
     return out
 
@@ -204,15 +214,13 @@ def joint_d2(z: FloatArray, pred: Prediction, pairs: list[tuple[int, int]]) -> f
         return 0.0
     m = pred.m
     H = np.vstack([_row_block(pred.Hr[i], pred.Hl[i], i, m) for _, i in pairs])
-    v = np.concatenate([_innovation(z[j], pred.zhat[i]) for j, i in pairs])
+    v = np.concatenate([_innovation(z[j], pred.zhat[i], pred.angular) for j, i in pairs])
     S = H @ pred.P @ H.T + np.kron(np.eye(len(pairs)), pred.R)
     return float(v @ np.linalg.solve(S, v))
 
 
-def _innovation(z: FloatArray, zhat: FloatArray) -> FloatArray:
-    v = np.asarray(z, dtype=np.float64) - zhat
-    v[1] = geo.wrap_angle(v[1])
-    return v
+def _innovation(z: FloatArray, zhat: FloatArray, angular: tuple[bool, bool]) -> FloatArray:
+    return _wrapped(np.asarray(z, dtype=np.float64) - zhat, angular)
 
 
 class _Search:
@@ -242,7 +250,7 @@ class _Search:
         v = np.zeros(2 * len(pairs))
         for a, (j, i) in enumerate(pairs):
             H[2 * a:2 * a + 2] = _row_block(pred.Hr[i], pred.Hl[i], i, m)
-            v[2 * a:2 * a + 2] = _innovation(z[j], pred.zhat[i])
+            v[2 * a:2 * a + 2] = _innovation(z[j], pred.zhat[i], pred.angular)
         S = H @ pred.P @ H.T
         for a in range(len(pairs)):
             S[2 * a:2 * a + 2, 2 * a:2 * a + 2] += pred.R

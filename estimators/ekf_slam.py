@@ -175,8 +175,10 @@ class EKFSLAM:
         if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
             raise EstimatorError(f"scenario {info.name!r}: non-finite prior")
         self._sensor: SensorSpec = info.sensor
+        self._model = info.sensor.measurement
         scale = self.config.measurement_noise_scale
         self._R = scale**2 * np.asarray(info.sensor.R, dtype=np.float64)
+        self._Rz: FloatArray | None = None  # this step's per-observation covariances
         self._thresholds = da.Thresholds(self.config.gate_prob, self.config.new_landmark_prob)
         self._gate = self._thresholds.gate
         cap = 3 + 2 * self.config.initial_capacity
@@ -202,7 +204,7 @@ class EKFSLAM:
         if self.config.holds_tentative:
             self._tentative = TentativeLandmarks(self.config.confirm_hits,
                                                  self.config.confirm_steps, self._R,
-                                                 self._thresholds.gate)
+                                                 self._thresholds.gate, self._model)
         self._n_fed = 0
         self._assoc_steps: list[IntArray] = []
         self._on_reset(info)
@@ -216,10 +218,13 @@ class EKFSLAM:
         """
         k = int(step.k)
         self._k = k
-        if self._tentative is not None:
-            self._tentative.predict(self._x[:3], step.odometry, step.odometry_cov)
-        self.predict(step.odometry, step.odometry_cov)
+        if k > 0:  # step 0: observations at the prior pose, no motion
+            if self._tentative is not None:
+                self._tentative.predict(self._x[:3], step.odometry, step.odometry_cov)
+            self.predict(step.odometry, step.odometry_cov)
         z = step.z
+        self._Rz = None if step.cov is None else \
+            self.config.measurement_noise_scale**2 * np.asarray(step.cov, dtype=np.float64)
         ids = np.asarray(step.landmark_id, dtype=np.int64)
         assoc = np.full(z.shape[0], -1, dtype=np.int64)
         matched, new = self._associate(z, ids)
@@ -240,7 +245,7 @@ class EKFSLAM:
                 self._counters["duplicate_new"] += 1
                 continue
             self._next_label = max(self._next_label, label + 1)
-            self.augment(label, z[j])
+            self.augment(label, z[j], self._obs_R(j))
             assoc[j] = label
             if j in earlier:
                 self._tentative.assign(earlier[j], label)
@@ -253,8 +258,11 @@ class EKFSLAM:
         if self.config.map_management:
             self._manage_map(seen, m_before)
         pose, cov = self._x[:3].copy(), symmetric_from_lower(self._P[:3, :3])
-        self._poses.append(pose)
-        self._covs.append(cov)
+        if k == 0:  # the prior pose, corrected by what it saw
+            self._poses[0], self._covs[0] = pose, cov
+        else:
+            self._poses.append(pose)
+            self._covs.append(cov)
         return StepEstimate(
             k=k, pose=pose.copy(), pose_cov=cov.copy(),
             nis=np.asarray(nis, dtype=np.float64), nis_dof=np.asarray(dof, dtype=np.int64),
@@ -349,6 +357,7 @@ class EKFSLAM:
         """
         matched = [(j, self._slot[int(lab)]) for j, (lab, _) in enumerate(observations)]
         z = np.array([np.asarray(zz, dtype=np.float64) for _, zz in observations]).reshape(-1, 2)
+        self._Rz = None
         nis, _, n_gated, _ = self._update_matched(z, matched)
         self._counters["gated"] += n_gated
         return nis, n_gated
@@ -366,7 +375,8 @@ class EKFSLAM:
             return [], list(range(z.shape[0]))
         if method == "nn":
             zhat, Sinv = self._predicted_measurements()
-            d = da.nearest_neighbour(z, da.Prediction(zhat, Sinv), self._thresholds)
+            d = da.nearest_neighbour(z, da.Prediction(zhat, Sinv, angular=self._model.angular),
+                                     self._thresholds)
             slots = list(range(len(self._labels)))
         else:
             slots, pred = self._joint_prediction()
@@ -389,21 +399,12 @@ class EKFSLAM:
         # idx ascending (in_range's order): the block of the lower-stored P is lower-stored
         # too, so only the block is symmetrised (O(view^2), not O(map^2))
         P = symmetric_from_lower(self._P[np.ix_(idx, idx)])
-        return slots, da.prediction(self._x[:3], L[slots], P, self._R)
+        return slots, da.prediction(self._x[:3], L[slots], P, self._R, self._model)
 
     def _predicted_measurements(self) -> tuple[FloatArray, FloatArray]:
         """z_hat (m, 2) and S^-1 (m, 2, 2) for every mapped landmark (current Jacobians)."""
         m, n, P = len(self._labels), self._n, self._P
-        xr = self._x[:3]
-        L = self._x[3:n].reshape(m, 2)
-        dx, dy = L[:, 0] - xr[0], L[:, 1] - xr[1]
-        q = dx * dx + dy * dy
-        r = np.sqrt(q)
-        zhat = np.column_stack([r, geo.wrap_angle(np.arctan2(dy, dx) - xr[2])])
-        Hr = np.zeros((m, 2, 3))
-        Hr[:, 0, 0], Hr[:, 0, 1] = -dx / r, -dy / r
-        Hr[:, 1, 0], Hr[:, 1, 1], Hr[:, 1, 2] = dy / q, -dx / q, -1.0
-        Hl = -Hr[:, :, :2]
+        zhat, Hr, Hl = self._model.predict(self._x[:3], self._x[3:n].reshape(m, 2))
         Prr = symmetric_from_lower(P[:3, :3])
         Plr = P[3:n, :3].reshape(m, 2, 3)
         i = 3 + 2 * np.arange(m)
@@ -432,16 +433,17 @@ class EKFSLAM:
         sequential = self.config.update == "sequential"
         rows, vs = [], []
         for j, s in matched:
-            g = self._gated(s, z[j])
+            R = self._obs_R(j)
+            g = self._gated(s, z[j], R)
             if g is None:
                 n_gated += 1
                 continue
             Hr, Hl, v = g
             if sequential:
-                nis.append(self._joseph_update([(s, Hr, Hl)], v))
+                nis.append(self._joseph_update([(s, Hr, Hl, R)], v))
                 dof.append(2)
             else:
-                rows.append((s, Hr, Hl))
+                rows.append((s, Hr, Hl, R))
                 vs.append(v)
             accepted.append((j, s))
         if rows:
@@ -449,29 +451,33 @@ class EKFSLAM:
             dof.append(2 * len(rows))
         return nis, dof, n_gated, accepted
 
-    def _gated(self, s: int, z: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+    def _obs_R(self, j: int) -> FloatArray:
+        """The covariance of observation j of this step: its own, or the sensor's R."""
+        return self._R if self._Rz is None else self._Rz[j]
+
+    def _gated(self, s: int, z: FloatArray, R: FloatArray
+               ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
         """Steps 3-4 for observation z (2,) of slot s at the current estimate: Jacobians H_r
         (2, 3), H_l (2, 2) and innovation v (2,), or None when v^T S^-1 v exceeds the gate."""
         Hr, Hl = self._measurement_jacobians(s)
         v = self._innovation(s, z)
-        if self._mahalanobis(s, Hr, Hl, v) > self._gate:
+        if self._mahalanobis(s, Hr, Hl, v, R) > self._gate:
             return None
         return Hr, Hl, v
 
     def _innovation(self, s: int, z: FloatArray) -> FloatArray:
-        """v = z - h(x_r, l_s), bearing wrapped (always at the current estimates)."""
+        """v = z - h(x_r, l_s), angles wrapped (always at the current estimates)."""
         i = 3 + 2 * s
-        v = np.asarray(z, dtype=np.float64) - geo.range_bearing(self._x[:3], self._x[i:i + 2])
-        v[1] = geo.wrap_angle(v[1])
-        return v
+        return self._model.residual(z, self._model.h1(self._x[:3], self._x[i:i + 2]))
 
-    def _mahalanobis(self, s: int, Hr: FloatArray, Hl: FloatArray, v: FloatArray) -> float:
+    def _mahalanobis(self, s: int, Hr: FloatArray, Hl: FloatArray, v: FloatArray,
+                     R: FloatArray) -> float:
         """Step 4: d^2 = v^T S^-1 v with S = H P H^T + R from the four blocks of P. O(1)."""
         i, P = 3 + 2 * s, self._P
         Prr, Plr = symmetric_from_lower(P[:3, :3]), P[i:i + 2, :3]
         Pll = symmetric_from_lower(P[i:i + 2, i:i + 2])
         HlPlrHr = Hl @ Plr @ Hr.T
-        S = Hr @ Prr @ Hr.T + HlPlrHr + HlPlrHr.T + Hl @ Pll @ Hl.T + self._R
+        S = Hr @ Prr @ Hr.T + HlPlrHr + HlPlrHr.T + Hl @ Pll @ Hl.T + R
         a, b, d = float(S[0, 0]), 0.5 * float(S[0, 1] + S[1, 0]), float(S[1, 1])
         det = a * d - b * b
         if not (a > 0.0 and det > 0.0 and math.isfinite(det)):
@@ -490,9 +496,9 @@ class EKFSLAM:
         return out
 
     def _joseph_update(
-        self, rows: list[tuple[int, FloatArray, FloatArray]], v: FloatArray
+        self, rows: list[tuple[int, FloatArray, FloatArray, FloatArray]], v: FloatArray
     ) -> float:
-        """Step 5 for q stacked observations [(slot, H_r, H_l)] with innovation v (2q,).
+        """Step 5 for q stacked observations [(slot, H_r, H_l, R)] with innovation v (2q,).
 
         W = P H^T from the robot's and each landmark's column blocks      O(n q)
         S = H W + R,  K = W S^-1,  x += K v                               O(n q^2)
@@ -503,18 +509,18 @@ class EKFSLAM:
         q = len(rows)
         Pr = self._col_block(0, 3)
         W = np.empty((n, 2 * q))
-        for a, (s, Hr, Hl) in enumerate(rows):
+        for a, (s, Hr, Hl, _) in enumerate(rows):
             W[:, 2 * a:2 * a + 2] = Pr @ Hr.T + self._col_block(3 + 2 * s, 2) @ Hl.T
         S = np.empty((2 * q, 2 * q))
-        for a, (s, Hr, Hl) in enumerate(rows):
+        for a, (s, Hr, Hl, _) in enumerate(rows):
             i = 3 + 2 * s
             S[2 * a:2 * a + 2] = Hr @ W[:3] + Hl @ W[i:i + 2]  # S = H W
         S = 0.5 * (S + S.T)
-        for a in range(q):
-            S[2 * a:2 * a + 2, 2 * a:2 * a + 2] += self._R  # S = H P H^T + R
+        for a, row in enumerate(rows):
+            S[2 * a:2 * a + 2, 2 * a:2 * a + 2] += row[3]  # S = H P H^T + R
         c, info = scipy.linalg.lapack.dpotrf(S, lower=1)  # S = L L^T
         if info != 0 or not np.isfinite(S).all():
-            labels = [self._labels[s] for s, _, _ in rows]
+            labels = [self._labels[row[0]] for row in rows]
             raise EstimatorError(f"step {self._k}: Cholesky of the innovation covariance S "
                                  f"failed (landmarks {labels}, LAPACK info {info}): "
                                  f"S = {S.tolist()}")
@@ -547,21 +553,23 @@ class EKFSLAM:
         P[:m, :m] = self._P[:m, :m]
         self._x, self._P = x, P
 
-    def augment(self, label: int, z: FloatArray) -> None:
-        """Add landmark ``label`` from z = [r, b] at the current pose (inverse model).
+    def augment(self, label: int, z: FloatArray, R: FloatArray | None = None) -> None:
+        """Add landmark ``label`` from its measurement z at the current pose (inverse model);
+        R: the covariance of z (default: the sensor's).
 
         l = g(x_r, z);  P_lx = G_r P_rx;  P_ll = G_r P_rr G_r^T + G_z R G_z^T.   O(n)
         """
         z = np.asarray(z, dtype=np.float64)
+        R = self._R if R is None else R
         n = self._n
         x_r = self._x[:3].copy()
-        l = geo.landmark_from_range_bearing(x_r, z)
+        l = self._model.invert1(x_r, z)
         Gr, Gz = self._augmentation_jacobians(label, x_r, z)
         self._ensure_capacity(n + 2)
         P = self._P
         Pxr = self._col_block(0, 3)  # (n, 3) = P_xr
         P[n:n + 2, :n] = Gr @ Pxr.T  # P_lx = G_r P_rx
-        Pll = Gr @ Pxr[:3] @ Gr.T + Gz @ self._R @ Gz.T
+        Pll = Gr @ Pxr[:3] @ Gr.T + Gz @ R @ Gz.T
         P[n:n + 2, n:n + 2] = 0.5 * (Pll + Pll.T)
         self._x[n:n + 2] = l
         self._slot[int(label)] = len(self._labels)
@@ -642,10 +650,10 @@ class EKFSLAM:
     def _measurement_jacobians(self, s: int) -> tuple[FloatArray, FloatArray]:
         """(H_r (2x3), H_l (2x2)) of the observation of slot s, at the current estimate."""
         i = 3 + 2 * s
-        return geo.range_bearing_jacobians(self._x[:3], self._x[i:i + 2])
+        return self._model.jacobians1(self._x[:3], self._x[i:i + 2])
 
     def _augmentation_jacobians(
         self, label: int, x_r: FloatArray, z: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """(G_r (2x3), G_z (2x2)) of the inverse model, at the current estimate and z."""
-        return geo.landmark_from_range_bearing_jacobians(x_r, z)
+        return self._model.inverse_jacobians1(x_r, z)

@@ -66,7 +66,7 @@ class FEJEKF(EKFSLAM):
         return J1, J2 @ geo.perturbation_jacobian(u)
 
     def _measurement_jacobians(self, s: int) -> tuple[FloatArray, FloatArray]:
-        return geo.range_bearing_jacobians(self._prior, self._first[self._labels[s]])
+        return self._model.jacobians1(self._prior, self._first[self._labels[s]])
 
 
 @register(
@@ -124,12 +124,12 @@ class IdealEKF(EKFSLAM):
         return _j1_from_displacement(b[:2] - a[:2]), geo.perturbation_jacobian(b)
 
     def _measurement_jacobians(self, s: int) -> tuple[FloatArray, FloatArray]:
-        return geo.range_bearing_jacobians(
+        return self._model.jacobians1(
             self._true_pose(self._k), self._true_landmark(self._labels[s]))
 
     def _augmentation_jacobians(
         self, label: int, x_r: FloatArray, z: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         xt = self._true_pose(self._k)
-        return geo.landmark_from_range_bearing_jacobians(
-            xt, geo.range_bearing(xt, self._true_landmark(label)))
+        return self._model.inverse_jacobians1(
+            xt, self._model.h1(xt, self._true_landmark(label)))

@@ -70,7 +70,7 @@ def _world(pose: np.ndarray) -> tuple[KnownMap, Step]:
     near = np.argsort(np.hypot(pos[:, 0] - after[0], pos[:, 1] - after[1]))[:IN_VIEW]
     z = np.array([range_bearing(after, pos[j]) for j in near])
     step = Step(k=1, odometry=U.copy(), odometry_cov=Q.copy(), landmark_id=ids[near],
-                range=z[:, 0], bearing=z[:, 1])
+                z=z.copy())
     return KnownMap(ids, pos), step
 
 
@@ -145,8 +145,7 @@ def grid_rows(cells_cm=(20,), cell_deg: float = 5.0, repeat: int = 0) -> list[di
     pose = np.array([20.0, 20.0, 0.3])
     kmap, step = _world(pose)
     hidden = Step(k=1, odometry=step.odometry, odometry_cov=step.odometry_cov,
-                  landmark_id=np.full(IN_VIEW, -1, dtype=np.int64), range=step.range,
-                  bearing=step.bearing)
+                  landmark_id=np.full(IN_VIEW, -1, dtype=np.int64), z=step.z)
     rows = []
     for cm in cells_cm:
         g = GridLocalization(GridLocConfig(cell_m=cm / 100.0, cell_deg=cell_deg, margin_m=2.0,

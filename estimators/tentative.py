@@ -37,6 +37,7 @@ import numpy as np
 
 from slamcmp import geometry as geo
 from slamcmp.datasets.types import FloatArray, IntArray
+from slamcmp.measurement import RANGE_BEARING, MeasurementModel
 
 
 @dataclass(frozen=True)
@@ -63,16 +64,18 @@ class TentativeLandmarks:
     hits: observations that confirm a landmark (>= 2; 1 is not held at all); steps: a
     tentative landmark not re-observed within this many steps is discarded; R (2, 2): the
     declared sensor covariance; gate: the chi-square threshold (2 dof) of the same-landmark
-    test.
+    test; model: the measurement model (its inverse places a sighting).
     """
 
-    def __init__(self, hits: int, steps: int, R: FloatArray, gate: float) -> None:
+    def __init__(self, hits: int, steps: int, R: FloatArray, gate: float,
+                 model: MeasurementModel = RANGE_BEARING) -> None:
         if hits < 2:
             raise ValueError(f"TentativeLandmarks: hits must be >= 2, got {hits}")
         self.hits = int(hits)
         self.steps = int(steps)
         self.R = np.asarray(R, dtype=np.float64)
         self.gate = float(gate)
+        self.model = model
         self._live: list[_Candidate] = []
         self._relabel: dict[int, int] = {}
         self.counts = dict.fromkeys(("tentative_held", "tentative_confirmed",
@@ -103,8 +106,8 @@ class TentativeLandmarks:
         pts, covs, Grs = [], [], []
         for j in new:
             zj = np.asarray(z[j], dtype=np.float64)
-            Gr, Gz = geo.landmark_from_range_bearing_jacobians(pose, zj)
-            pts.append(geo.landmark_from_range_bearing(pose, zj))
+            Gr, Gz = self.model.inverse_jacobians1(pose, zj)
+            pts.append(self.model.invert1(pose, zj))
             C = Gz @ self.R @ Gz.T
             covs.append(0.5 * (C + C.T))
             Grs.append(Gr)

@@ -43,7 +43,7 @@ def test_native_header_and_graph_meta_come_from_the_same_serialiser(vanishing):
     assert h["sensor"]["fov"] == s.sensor.fov and h["prior_cov"][2][2] == s.prior_cov[2, 2]
 
     native = header_dict(s)
-    assert native["schema_version"] == 1
+    assert native["schema_version"] == 2
     assert native["prior"] == {"mean": h["prior_mean"], "cov": h["prior_cov"]}
     rest = {k: v for k, v in native.items() if k not in ("schema_version", "prior")}
     assert rest == {k: v for k, v in h.items() if k not in ("prior_mean", "prior_cov")}

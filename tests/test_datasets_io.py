@@ -59,7 +59,7 @@ def test_readable_by_pandas(folder, scenario):
     assert list(df.columns) == ["step", "landmark_id", "range", "bearing"]
     assert df["range"].to_numpy().tobytes() == scenario.observations.range.tobytes()
     h = json.loads((folder / "scenario.json").read_text())
-    assert h["schema_version"] == 1 and h["n_steps"] == 320
+    assert h["schema_version"] == 2 and h["n_steps"] == 320
 
 
 def test_without_ground_truth_and_landmarks(tmp_path, folder, scenario):

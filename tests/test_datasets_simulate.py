@@ -248,7 +248,7 @@ def test_vanished_landmarks_are_never_observed_after_their_step():
 def obs_of(rows: list[tuple[int, int]]) -> Observations:
     st = np.array([r[0] for r in rows], dtype=np.int64)
     lid = np.array([r[1] for r in rows], dtype=np.int64)
-    return Observations(st, lid, np.ones(len(rows)), np.zeros(len(rows)))
+    return Observations(st, lid, np.column_stack([np.ones(len(rows)), np.zeros(len(rows))]))
 
 
 def straight(n: int, ds: float = 1.0) -> np.ndarray:

@@ -238,7 +238,7 @@ def test_ekf_equals_a_linear_kalman_filter_where_they_coincide():
             lid.append(j)
             rr.append(L[j, 0] - x_true[k] + rng.normal(0, sr))
             bb.append(0.0)
-    obs = Observations(np.array(st), np.array(lid), np.array(rr), np.array(bb))
+    obs = Observations(np.array(st), np.array(lid), np.column_stack([rr, bb]).reshape(-1, 2))
     sc = Scenario(
         name="linear", seed=0, dt=1.0, prior_mean=np.zeros(3),
         prior_cov=np.diag([0.01, 0.0, 0.0]),
@@ -303,7 +303,7 @@ def test_covariance_stays_symmetric_positive_definite_over_10000_steps():
 def _step(k, u, ids, z):
     z = np.asarray(z, dtype=np.float64).reshape(-1, 2)
     return Step(k, np.asarray(u, float), np.diag([1e-4, 1e-4, 1e-6]),
-                np.asarray(ids, dtype=np.int64), z[:, 0].copy(), z[:, 1].copy())
+                np.asarray(ids, dtype=np.int64), z.copy())
 
 
 def test_known_association_gates_outliers_and_ignores_spurious():

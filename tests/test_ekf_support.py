@@ -90,7 +90,7 @@ def circle_scenario(
             rr.append(rng.uniform(sensor.min_range, sensor.max_range))
             bb.append(rng.uniform(-math.pi, math.pi))
     obs = Observations(np.array(st, dtype=np.int64), np.array(lid, dtype=np.int64),
-                       np.array(rr, dtype=np.float64), np.array(bb, dtype=np.float64))
+                       np.column_stack([rr, bb]).astype(np.float64).reshape(-1, 2))
     events = tuple(LandmarkEvent(step=s, landmark_id=j) for j, s in vanish.items())
     return Scenario(
         name="test-circle", seed=seed, dt=1.0, prior_mean=poses[0].copy(),

@@ -47,7 +47,7 @@ def make_scenario(seed: int = 0, n: int = 40, m: int = 7, truth: bool = True,
                 rr.append(z[0] + 0.1 * rng.normal())
                 bb.append(wrap_angle(z[1] + 0.02 * rng.normal()))
     obs = Observations(np.array(st, dtype=np.int64), np.array(li, dtype=np.int64),
-                       np.array(rr), np.array(bb))
+                       np.column_stack([rr, bb]).reshape(-1, 2))
     return Scenario(
         name="toy", seed=seed, dt=0.2, prior_mean=poses[0].copy(),
         prior_cov=np.diag([1e-4, 2e-4, 1e-5]), odometry=u, odometry_cov=Q, observations=obs,

@@ -48,8 +48,7 @@ def _append_obs(sc: Scenario, step: int, lid: int, r: float, b: float) -> Scenar
     obs = Observations(
         np.insert(o.step, i, step),
         np.insert(o.landmark_id, i, lid),
-        np.insert(o.range, i, r),
-        np.insert(o.bearing, i, b),
+        np.insert(o.z, i, [r, b], axis=0),
     )
     return dataclasses.replace(sc, observations=obs)
 

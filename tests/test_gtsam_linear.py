@@ -47,8 +47,7 @@ def _straight_scenario(n: int, seed: int) -> Scenario:
     empty = Observations(
         step=np.zeros(0, dtype=np.int64),
         landmark_id=np.zeros(0, dtype=np.int64),
-        range=np.zeros(0),
-        bearing=np.zeros(0),
+        z=np.zeros((0, 2)),
     )
     return Scenario(
         name="straight",

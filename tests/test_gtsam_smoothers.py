@@ -12,7 +12,7 @@ from oracles.loop import loop_scenario
 
 from slamcmp import EstimatorError
 from slamcmp import geometry as geo
-from slamcmp.datasets.types import Observations, Scenario
+from slamcmp.datasets.types import Scenario
 from slamcmp.estimators import registry
 from slamcmp.estimators.base import run_estimator
 from slamcmp.estimators.gtsam_batch import BatchConfig, BatchLM
@@ -43,7 +43,7 @@ def _truncate(sc: Scenario, k: int) -> Scenario:
     """The scenario cut after step k (the graph truncated at k)."""
     o = sc.observations
     keep = o.step <= k
-    obs = Observations(o.step[keep], o.landmark_id[keep], o.range[keep], o.bearing[keep])
+    obs = o.take(keep)
     return dataclasses.replace(
         sc,
         odometry=sc.odometry[:k],

@@ -185,7 +185,7 @@ def test_negative_information_tells_a_lattice_shift_from_the_truth():
     truth = np.array([-2.0, -1.0, 0.0])
     z = np.array([[math.hypot(2.0, 1.0)], [math.atan2(1.0, 2.0)]])
     step = Step(k=1, odometry=np.zeros(3), odometry_cov=np.eye(3) * 1e-6,
-                landmark_id=np.full(1, -1), range=z[0], bearing=z[1])
+                landmark_id=np.full(1, -1), z=np.reshape(z, (1, 2)))
     for negative in (False, True):
         m = MCLocalization(MCLConfig(particles=2, min_particles=1, negative_info=negative))
         m.reset(info, np.random.default_rng(0))

@@ -93,7 +93,7 @@ def simulate(seed: int, n: int = 40, truth: bool = True) -> Scenario:
                 lid.append(j)
                 rr.append(z[0] + rng.normal(0, sensor.sigma_range))
                 bb.append(z[1] + rng.normal(0, sensor.sigma_bearing))
-    obs = Observations(np.array(step), np.array(lid), np.array(rr), np.array(bb))
+    obs = Observations(np.array(step), np.array(lid), np.column_stack([rr, bb]).reshape(-1, 2))
     return Scenario(
         name="circle",
         seed=seed,

@@ -57,8 +57,7 @@ def _chain(n: int, seed: int) -> Scenario:
     u = np.zeros((n, 3))
     u[:, 0] = 1.0
     u[:, :2] += rng.multivariate_normal(np.zeros(2), Q_XY, size=n)
-    none = Observations(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0),
-                        np.zeros(0))
+    none = Observations.empty()
     return Scenario(
         name="chain", seed=seed, dt=1.0, prior_mean=np.array([1.0, -2.0, TH0]),
         prior_cov=_block3(P0_XY), odometry=u, odometry_cov=np.tile(_block3(Q_XY), (n, 1, 1)),

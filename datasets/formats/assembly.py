@@ -171,8 +171,7 @@ def assemble(
     observations = Observations(
         step=np.array([o[0] for o in obs], dtype=np.int64),
         landmark_id=np.array([o[1] for o in obs], dtype=np.int64),
-        range=np.array([o[2] for o in obs], dtype=np.float64),
-        bearing=np.array([o[3] for o in obs], dtype=np.float64),
+        z=np.array([[o[2], o[3]] for o in obs], dtype=np.float64).reshape(-1, 2),
     )
     lids = sorted({o[1] for o in obs if o[1] >= 0} | set(g.point_vertices))
     recipe: dict[str, Any] = {"format": g.fmt, "file": str(g.path)}
@@ -244,8 +243,7 @@ def _assemble_native(
     observations = Observations(
         step=steps,
         landmark_id=np.array([m.landmark for m in obs], dtype=np.int64),
-        range=np.array([m.range for m in obs], dtype=np.float64),
-        bearing=np.array([m.bearing for m in obs], dtype=np.float64),
+        z=np.array([[m.range, m.bearing] for m in obs], dtype=np.float64).reshape(-1, 2),
     )
     header = meta_header(ext)
     lids = np.array([lid for lid, _ in ext.landmarks], dtype=np.int64)

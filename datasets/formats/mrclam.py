@@ -403,8 +403,7 @@ def read_mrclam(
     observations = Observations(
         step=k[keep][order],
         landmark_id=subj[keep][order],
-        range=z[:, 0],
-        bearing=wrap_angle(z[:, 1]),
+        z=np.column_stack([z[:, 0], wrap_angle(z[:, 1])]),
     )
     order = np.argsort(lm[:, 0], kind="stable")
     landmark_ids = lm[order, 0].astype(np.int64)
@@ -445,7 +444,7 @@ def read_mrclam(
             raise InputError(f"{folder}: removing the range bias {bias:.3f} m leaves a range "
                              f"<= 0 (min range {float(observations.range.min()):.3f} m)")
         observations = Observations(step=observations.step, landmark_id=observations.landmark_id,
-                                    range=new_range, bearing=observations.bearing)
+                                    z=np.column_stack([new_range, observations.bearing]))
         e_all = observation_residuals(observations, poses_true, lm_pos)
         e = e_all[sel]
         med = np.median(e, axis=0)

@@ -80,8 +80,7 @@ def loop_scenario(
     obs = Observations(
         step=arr[:, 0].astype(np.int64),
         landmark_id=arr[:, 1].astype(np.int64),
-        range=arr[:, 2].copy(),
-        bearing=arr[:, 3].copy(),
+        z=arr[:, 2:4].copy(),
     )
     return Scenario(
         name="loop-oracle",

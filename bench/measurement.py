@@ -1,0 +1,146 @@
+"""The landmark measurement models, one object each, with Jacobians and inverses.
+
+Two models, chosen by ``SensorSpec.model``:
+
+* ``range-bearing`` (:data:`RANGE_BEARING`): z = [sqrt(dx^2 + dy^2), wrap(atan2(dy, dx) - theta)]
+  with R = diag(s_r^2, s_b^2); the second component is an angle (innovations are wrapped).
+* ``point`` (:data:`POINT`): the landmark's position in the robot frame,
+      z = C(theta)^T (l - p) + n,    n ~ N(0, R_xy)  (a full 2x2 covariance)
+  with Jacobians
+      H_x = [-C^T, -J z],  H_l = C^T,          J = [[0, -1], [1, 0]]
+  (d C(theta)^T / d theta = -J C(theta)^T) and inverse l = p + C(theta) z with
+      G_x = [I_2, J C z],  G_z = C.
+  This is the measurement of Huang, Mourikis & Roumeliotis (IJRR 29(5), 2010) and of g2o's
+  EDGE_SE2_XY.
+
+Every method takes one pose (3,) and many landmarks / measurements (m, 2) and returns stacked
+arrays: predictions (m, 2), Jacobians (m, 2, 3) and (m, 2, 2). ``h1`` / ``jacobians1`` /
+``invert1`` / ``inverse_jacobians1`` are the one-landmark forms the filters use in their loops.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from slamcmp import geometry as geo
+
+Array = NDArray[np.float64]
+
+MODEL_NAMES = ("range-bearing", "point")
+
+
+@dataclass(frozen=True)
+class MeasurementModel:
+    """A landmark measurement model z = h(x, l) (see the module docstring).
+
+    name: "range-bearing" or "point"; angular: which components of z are angles; labels: the
+    component names with units, as files and reports show them.
+    """
+
+    name: str
+    angular: tuple[bool, bool]
+    labels: tuple[str, str]
+
+    # -- many landmarks from one pose ---------------------------------------------------------
+    def predict(self, pose: ArrayLike, L: ArrayLike) -> tuple[Array, Array, Array]:
+        """zhat (m, 2), H_x (m, 2, 3), H_l (m, 2, 2) of landmarks L (m, 2) seen from pose."""
+        x = np.asarray(pose, dtype=np.float64)
+        L = np.asarray(L, dtype=np.float64).reshape(-1, 2)
+        dx, dy = L[:, 0] - x[0], L[:, 1] - x[1]
+        m = L.shape[0]
+        Hx = np.zeros((m, 2, 3))
+        if self.name == "range-bearing":
+            q = dx * dx + dy * dy
+            r = np.sqrt(q)
+            zhat = np.column_stack([r, geo.wrap_angle(np.arctan2(dy, dx) - x[2])])
+            Hx[:, 0, 0], Hx[:, 0, 1] = -dx / r, -dy / r
+            Hx[:, 1, 0], Hx[:, 1, 1], Hx[:, 1, 2] = dy / q, -dx / q, -1.0
+            return zhat, Hx, -Hx[:, :, :2].copy()
+        c, s = math.cos(x[2]), math.sin(x[2])
+        zhat = np.column_stack([c * dx + s * dy, -s * dx + c * dy])  # C^T (l - p)
+        Ct = np.array([[c, s], [-s, c]])
+        Hx[:, :, :2] = -Ct
+        Hx[:, 0, 2], Hx[:, 1, 2] = zhat[:, 1], -zhat[:, 0]  # -J z
+        return zhat, Hx, np.broadcast_to(Ct, (m, 2, 2)).copy()
+
+    def invert(self, pose: ArrayLike, Z: ArrayLike) -> tuple[Array, Array, Array]:
+        """l (m, 2), G_x (m, 2, 3), G_z (m, 2, 2): the landmark positions measured as Z (m, 2)."""
+        x = np.asarray(pose, dtype=np.float64)
+        Z = np.asarray(Z, dtype=np.float64).reshape(-1, 2)
+        m = Z.shape[0]
+        Gx = np.zeros((m, 2, 3))
+        Gx[:, 0, 0] = Gx[:, 1, 1] = 1.0
+        Gz = np.empty((m, 2, 2))
+        if self.name == "range-bearing":
+            r, a = Z[:, 0], x[2] + Z[:, 1]
+            c, s = np.cos(a), np.sin(a)
+            l = np.column_stack([x[0] + r * c, x[1] + r * s])
+            Gx[:, 0, 2], Gx[:, 1, 2] = -r * s, r * c
+            Gz[:, 0, 0], Gz[:, 0, 1], Gz[:, 1, 0], Gz[:, 1, 1] = c, -r * s, s, r * c
+            return l, Gx, Gz
+        c, s = math.cos(x[2]), math.sin(x[2])
+        w = np.column_stack([c * Z[:, 0] - s * Z[:, 1], s * Z[:, 0] + c * Z[:, 1]])  # C z
+        Gx[:, 0, 2], Gx[:, 1, 2] = -w[:, 1], w[:, 0]  # J C z
+        Gz[:] = np.array([[c, -s], [s, c]])
+        return x[:2] + w, Gx, Gz
+
+    def residual(self, z: ArrayLike, zhat: ArrayLike) -> Array:
+        """z - zhat with the angular components wrapped (any leading shape, last axis 2)."""
+        v = np.asarray(z, dtype=np.float64) - np.asarray(zhat, dtype=np.float64)
+        for i, ang in enumerate(self.angular):
+            if ang:
+                v[..., i] = geo.wrap_angle(v[..., i])
+        return v
+
+    # -- one landmark (the filters' loops) ----------------------------------------------------
+    def h1(self, pose: ArrayLike, l: ArrayLike) -> Array:
+        """h(x, l) (2,)."""
+        if self.name == "range-bearing":
+            return geo.range_bearing(pose, l)
+        return self.predict(pose, l)[0][0]
+
+    def jacobians1(self, pose: ArrayLike, l: ArrayLike) -> tuple[Array, Array]:
+        """(H_x (2x3), H_l (2x2)) at (x, l)."""
+        if self.name == "range-bearing":
+            return geo.range_bearing_jacobians(pose, l)
+        _, Hx, Hl = self.predict(pose, l)
+        return Hx[0], Hl[0]
+
+    def invert1(self, pose: ArrayLike, z: ArrayLike) -> Array:
+        """g(x, z) (2,)."""
+        if self.name == "range-bearing":
+            return geo.landmark_from_range_bearing(pose, z)
+        return self.invert(pose, z)[0][0]
+
+    def inverse_jacobians1(self, pose: ArrayLike, z: ArrayLike) -> tuple[Array, Array]:
+        """(G_x (2x3), G_z (2x2)) of g at (x, z)."""
+        if self.name == "range-bearing":
+            return geo.landmark_from_range_bearing_jacobians(pose, z)
+        _, Gx, Gz = self.invert(pose, z)
+        return Gx[0], Gz[0]
+
+    def in_view(self, Z: ArrayLike) -> Array:
+        """(m,) range [m] and (m,) bearing [rad] of measurements Z: what sensor limits test."""
+        Z = np.asarray(Z, dtype=np.float64).reshape(-1, 2)
+        if self.name == "range-bearing":
+            return Z.T.copy()
+        return np.vstack([np.hypot(Z[:, 0], Z[:, 1]), np.arctan2(Z[:, 1], Z[:, 0])])
+
+
+RANGE_BEARING = MeasurementModel("range-bearing", (False, True), ("range [m]", "bearing [rad]"))
+POINT = MeasurementModel("point", (False, False), ("x [m] (robot frame)", "y [m] (robot frame)"))
+
+_MODELS = {m.name: m for m in (RANGE_BEARING, POINT)}
+
+
+def model(name: str) -> MeasurementModel:
+    """The model called ``name`` (ValueError naming the known ones otherwise)."""
+    try:
+        return _MODELS[name]
+    except KeyError:
+        raise ValueError(f"measurement model {name!r}: expected one of "
+                         f"{', '.join(MODEL_NAMES)}") from None
