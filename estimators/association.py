@@ -58,9 +58,10 @@ class Prediction:
     zhat (m, 2) in the measurement model ([range m, bearing rad] by default; ``angular`` says
     which components are angles, wrapped in innovations); Sinv (m, 2, 2) the inverse of each
     individual innovation covariance S_i = H_i P H_i^T + R. For the joint test (jcbb) also:
-    Hr (m, 2, 3) and Hl (m, 2, 2) the Jacobians of h at the robot pose and at landmark i, P (3 + 2m, 3 + 2m)
-    the joint covariance of [pose (world frame), l_1, ..., l_m], R (2, 2) the declared sensor
-    covariance (None for a prediction made for nearest neighbour only, as the EKF's).
+    Hr (m, 2, 3) and Hl (m, 2, 2) the Jacobians of h at the robot pose and at landmark i,
+    P (3 + 2m, 3 + 2m) the joint covariance of [pose (world frame), l_1, ..., l_m], R (2, 2)
+    the declared sensor covariance (None for a prediction made for nearest neighbour only, as
+    the EKF's).
     """
 
     zhat: FloatArray
