@@ -339,7 +339,7 @@ def gate_known(z: FloatArray, pred: Prediction, slots: list[int], th: Thresholds
     (n,): True where d2 < chi2.ppf(gate_prob, 2)."""
     out = []
     for j, s in enumerate(slots):
-        v = _innovation(z[j], pred.zhat[s])
+        v = _innovation(z[j], pred.zhat[s], pred.angular)
         out.append(bool(v @ pred.Sinv[s] @ v < th.gate))
     return out
 

@@ -232,11 +232,13 @@ class BatchLM:
     def step(self, step: Step) -> StepEstimate:
         if self.inner is not None:
             se = self.inner.step(step)
-            self.dead_reckoning.append(geo.compose(self.dead_reckoning[-1], step.odometry))
+            if step.k > 0:
+                self.dead_reckoning.append(geo.compose(self.dead_reckoning[-1], step.odometry))
             return dataclasses.replace(se, pose=None, pose_cov=None)
         sf = self.builder.add_step(step, self.dead_reckoning[-1])
         self.values.insert(sf.values)
-        self.dead_reckoning.append(sf.pose_guess)
+        if step.k > 0:
+            self.dead_reckoning.append(sf.pose_guess)
         if self.config.init == "isam2":
             self.steps.append(step)
         return self.builder.step_estimate(step.k, sf, None, None)

@@ -130,13 +130,14 @@ class FrontEnd:
         self.options = options
         self.sensor = info.sensor
         self.R = np.asarray(info.sensor.R, dtype=np.float64)
+        self.model = info.sensor.measurement
         self.th = da.Thresholds(options.gate_prob, options.new_landmark_prob)
         self.next_label = 0
         self.n_fed = 0
         self.tentative = None
         if options.holds_tentative:
             self.tentative = TentativeLandmarks(options.confirm_hits, options.confirm_steps,
-                                                self.R, self.th.gate)
+                                                self.R, self.th.gate, self.model)
 
     def counters(self) -> dict[str, float]:
         """The tentative landmarks' counts ({} without them)."""
@@ -148,11 +149,10 @@ class FrontEnd:
         marginals of the graph so far, X(k-1) its latest pose); ``landmarks``: the labels
         already in the graph; oldest: the oldest pose still in the solver (earlier held
         observations of a confirmed landmark are dropped)."""
-        z = np.column_stack([np.asarray(step.range, dtype=np.float64),
-                             np.asarray(step.bearing, dtype=np.float64)]).reshape(-1, 2)
+        z = np.asarray(step.z, dtype=np.float64).reshape(-1, 2)
         row0 = self.n_fed
         self.n_fed += z.shape[0]
-        if self.tentative is not None:
+        if self.tentative is not None and step.k > 0:
             self.tentative.predict(prev_pose, step.odometry, step.odometry_cov)
         return self._decide(step, z, solver, prev_pose, landmarks, where, row0, oldest)
 
@@ -218,7 +218,7 @@ class FrontEnd:
                     cand: list[int], where: str) -> da.Prediction:
         """The joint prediction of landmarks ``cand`` at x_k^- (module docstring)."""
         k = int(step.k)
-        keys = [X(k - 1)] + [L(j) for j in cand]
+        keys = [X(max(k - 1, 0))] + [L(j) for j in cand]  # step 0: the prior pose, no motion
         try:
             Pb = np.asarray(solver.jointMarginalCovariance(keys).fullMatrix(), dtype=np.float64)
             Lxy = np.array([np.asarray(solver.calculateEstimatePoint2(L(j))) for j in cand])
@@ -239,7 +239,7 @@ class FrontEnd:
         P = 0.5 * (P + P.T)
         if not np.all(np.isfinite(P)):
             raise EstimatorError(f"{where}: non-finite prediction covariance for association")
-        return da.prediction(guess, Lxy, P, self.R)
+        return da.prediction(guess, Lxy, P, self.R, self.model)
 
 
 __all__ = ["ROBUST_DEFAULTS", "ROBUST_LOSSES", "FrontEnd", "FrontEndOptions", "StepDecision",

@@ -8,17 +8,20 @@ The factor graph (built by :class:`GraphBuilder`, shared by the three smoothers)
   Sigma_b = A^T Sigma_w A (:func:`slamcmp.geometry.world_to_body_cov`);
 * one ``BetweenFactorPose2`` X(k-1) -> X(k) per odometry increment u_k with covariance Q_k. Q_k
   is the covariance of the right perturbation (u = u_true (+) n), exactly GTSAM's convention;
-* one ``BearingRangeFactor2D`` X(k) -> L(j) per observation, sigmas in GTSAM's order
-  [bearing, range]; a new landmark is initialised from its first observation with the inverse
-  model l = g(x, z) (:func:`slamcmp.geometry.landmark_from_range_bearing`) at the current
-  estimate of the observing pose.
+* one landmark factor X(k) -> L(j) per observation (:class:`ObservationFactors`): a
+  ``BearingRangeFactor2D`` (sigmas in GTSAM's order [bearing, range]) under the range-bearing
+  model, a :func:`point_factor` under the point model; the sensor's noise or, when the data
+  gives one, the observation's own covariance; observations at the prior pose (step 0) are
+  factors on X(0). A new landmark is initialised from its first observation with the model's
+  inverse l = g(x, z) (:mod:`slamcmp.measurement`) at the current estimate of the observing
+  pose.
 
 Landmark association: by default KNOWN, L(j) is the dataset's landmark id j, and spurious
 detections (landmark_id -1) are ignored and counted (``n_spurious``). A smoother with a
 front end (:mod:`slamcmp.estimators.gtsam_frontend`: "nn" / "jcbb" association, a gate)
 passes the label of each observation instead (``labels`` of :meth:`GraphBuilder.add_step`;
--1 = not used, counted as ``n_unused``); the ids are then not read. ``observation_noise_model``
-replaces the observation noise (a robust loss on every landmark factor).
+-1 = not used, counted as ``n_unused``); the ids are then not read. ``robust`` (a function of
+a noise model) wraps every observation noise model (a robust loss on every landmark factor).
 
 Inputs are checked before any factor is built (non-finite measurements, zero / negative /
 non-finite sigmas, covariances that are not positive definite: a zero sigma would silently
@@ -32,8 +35,9 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 
 import gtsam
 import numpy as np
@@ -152,6 +156,73 @@ def observation_factor(k: int, landmark_id: int, range_m: float, bearing: float,
     )
 
 
+def point_noise(R: FloatArray, what: str = "sensor point covariance"):
+    """Gaussian noise model of a point measurement (2x2 covariance R_xy, order [x, y])."""
+    return gtsam.noiseModel.Gaussian.Covariance(check_covariance(R, 2, what))
+
+
+def _point_error(z: FloatArray, this, values, H) -> FloatArray:
+    """Error h(x, l) - z of a point measurement z = C(theta)^T (l - p), with its Jacobians in
+    GTSAM's tangent spaces: a Pose2 moves by a body-frame [dx, dy, dtheta] (x exp(xi)), so
+    dh/dxi = [-I, -J h] (J = [[0, -1], [1, 0]]); a Point2 moves additively, dh/dl = C^T."""
+    keys = this.keys()
+    pose = values.atPose2(keys[0])
+    lm = np.asarray(values.atPoint2(keys[1]), dtype=np.float64)
+    c, s = math.cos(pose.theta()), math.sin(pose.theta())
+    dx, dy = lm[0] - pose.x(), lm[1] - pose.y()
+    h = np.array([c * dx + s * dy, -s * dx + c * dy])
+    if H is not None:
+        H[0] = np.array([[-1.0, 0.0, h[1]], [0.0, -1.0, -h[0]]])
+        H[1] = np.array([[c, s], [-s, c]])
+    return h - z
+
+
+def point_factor(k: int, landmark_id: int, z: FloatArray, noise):
+    """X(k) -> L(landmark_id) for a point measurement z (2,) in the robot frame: a
+    ``CustomFactor`` with analytic Jacobians (the Python wrapper of gtsam 4.3 has no Pose2 ->
+    Point2 relative-position factor; its cost is in ``slamcmp perf gtsam``)."""
+    zz = np.array(z, dtype=np.float64).reshape(2)
+    return gtsam.CustomFactor(noise, [X(k), L(int(landmark_id))], partial(_point_error, zz))
+
+
+class ObservationFactors:
+    """Landmark factors of one measurement model: the sensor's noise (or each observation's
+    own covariance), an optional robust loss around every one, and the factor itself
+    (BearingRangeFactor2D for range-bearing, :func:`point_factor` for point)."""
+
+    def __init__(self, info: ScenarioInfo, robust: Callable[[object], object] | None = None
+                 ) -> None:
+        self.model = info.sensor.measurement
+        self.robust = robust
+        sensor = info.sensor
+        if self.model.name == "point":
+            self.base = self.noise_of(np.asarray(sensor.R, dtype=np.float64), "sensor")
+        else:
+            base = observation_noise(sensor.sigma_range, sensor.sigma_bearing)
+            self.base = base if robust is None else robust(base)
+
+    def noise_of(self, R: FloatArray, what: str):
+        """The noise model of covariance R (2x2, the model's order), robust when configured."""
+        if self.model.name == "point":
+            base = point_noise(R, f"{what} point covariance")
+        else:
+            C = check_covariance(R, 2, f"{what} range-bearing covariance")
+            if abs(C[0, 1]) > 0.0:
+                # GTSAM's order is [bearing, range]: swap rows and columns
+                base = gtsam.noiseModel.Gaussian.Covariance(C[::-1, ::-1].copy())
+            else:
+                base = observation_noise(math.sqrt(C[0, 0]), math.sqrt(C[1, 1]))
+        return base if self.robust is None else self.robust(base)
+
+    def factor(self, k: int, label: int, z: FloatArray, R: FloatArray | None = None):
+        """The factor of measurement z (2,) of landmark ``label`` from pose k (R: its own
+        covariance, None: the sensor's)."""
+        noise = self.base if R is None else self.noise_of(R, f"x{k}->l{label}")
+        if self.model.name == "point":
+            return point_factor(k, label, z, noise)
+        return observation_factor(k, label, float(z[0]), float(z[1]), noise)
+
+
 @dataclass
 class StepFactors:
     """What one step adds: new factors and new values (only those: iSAM2 must never be sent a
@@ -182,15 +253,15 @@ class GraphBuilder:
     n_observations: int = 0
     n_spurious: int = 0
     n_unused: int = 0
-    observation_noise_model: object = None
+    robust: Callable[[object], object] | None = None
     #: (graph factor index, observation row fed, label) of every observation factor
     observation_factors: list[tuple[int, int, int]] = field(default_factory=list)
     n_fed: int = 0  # observations fed so far (rows of the scenario's observation table)
+    started: bool = False  # a step (0 or 1) has been added
 
     def __post_init__(self) -> None:
-        self.noise = observation_noise(self.info.sensor.sigma_range, self.info.sensor.sigma_bearing)
-        if self.observation_noise_model is not None:
-            self.noise = self.observation_noise_model
+        self.obs = ObservationFactors(self.info, self.robust)
+        self.model = self.obs.model
         self.prior = pose_prior_factor(self.info.prior_mean, self.info.prior_cov)
 
     def start(self) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
@@ -205,7 +276,8 @@ class GraphBuilder:
     def add_step(self, step: Step, prev_pose: FloatArray,
                  labels: IntArray | None = None,
                  earlier: Sequence[tuple[int, Held]] = ()) -> StepFactors:
-        """Factors and values of step k; X(k) is initialised at prev_pose (+) u_k.
+        """Factors and values of step k; X(k) is initialised at prev_pose (+) u_k. Step 0
+        (observations at the prior pose) adds only observation factors on X(0).
 
         labels (m,): the landmark label of each observation (-1 = not used), decided by a
         front end; None: the dataset ids (known association, id -1 = spurious). earlier:
@@ -216,33 +288,40 @@ class GraphBuilder:
         """
         k = int(step.k)
         where = f"step {k}: "
-        if k != self.k + 1:
-            raise EstimatorError(f"{where}steps must come in order; expected step {self.k + 1}")
+        expect = self.k + 1 if self.started else (0, 1)
+        if k != expect and not (not self.started and k in (0, 1)):
+            raise EstimatorError(f"{where}steps must come in order; expected step {expect}")
         given = labels is not None
         ids = np.asarray(step.landmark_id if labels is None else labels, dtype=np.int64)
-        rng = np.asarray(step.range, dtype=np.float64)
-        brg = np.asarray(step.bearing, dtype=np.float64)
-        if not (ids.shape == rng.shape == brg.shape):
+        zs = np.asarray(step.z, dtype=np.float64).reshape(-1, 2)
+        point = self.model.name == "point"
+        if ids.shape[0] != zs.shape[0]:
             raise EstimatorError(f"{where}observation arrays differ in length")
         for i in range(ids.size):
             if ids[i] == SPURIOUS_ID:
                 continue
             if ids[i] < 0:
                 raise EstimatorError(f"{where}observation {i}: landmark id {ids[i]} is invalid")
-            if not (math.isfinite(rng[i]) and math.isfinite(brg[i])):
+            if not np.all(np.isfinite(zs[i])):
+                names = "x={!r} y={!r}" if point else "range={!r} bearing={!r}"
                 raise EstimatorError(
                     f"{where}observation {i} (landmark {ids[i]}): non-finite measurement "
-                    f"range={rng[i]!r} bearing={brg[i]!r}"
+                    + names.format(float(zs[i, 0]), float(zs[i, 1]))
                 )
-            if rng[i] < 0.0:
+            if not point and zs[i, 0] < 0.0:
                 raise EstimatorError(
-                    f"{where}observation {i} (landmark {ids[i]}): negative range {rng[i]!r}"
+                    f"{where}observation {i} (landmark {ids[i]}): negative range "
+                    f"{float(zs[i, 0])!r}"
                 )
         g = gtsam.NonlinearFactorGraph()
-        g.add(odometry_factor(k - 1, k, step.odometry, step.odometry_cov, where))
-        guess = geo.compose(prev_pose, step.odometry)
         v = gtsam.Values()
-        v.insert(X(k), gtsam.Pose2(*guess))
+        if k == 0:
+            guess = np.asarray(prev_pose, dtype=np.float64).copy()
+        else:
+            g.add(odometry_factor(k - 1, k, step.odometry, step.odometry_cov, where))
+            guess = geo.compose(prev_pose, step.odometry)
+            v.insert(X(k), gtsam.Pose2(*guess))
+        reach = self.model.in_view(zs)[0]  # range of each observation [m]
         assoc = np.full(ids.size, -1, dtype=np.int64)
         new: list[int] = []
         for i in range(ids.size):
@@ -254,25 +333,25 @@ class GraphBuilder:
                     self.n_spurious += 1
                 continue
             self.observation_factors.append((self.graph.size() + g.size(), self.n_fed + i, j))
-            g.add(observation_factor(k, j, rng[i], brg[i], self.noise))
+            g.add(self.obs.factor(k, j, zs[i], None if step.cov is None else step.cov[i]))
             assoc[i] = j
-            self.max_range[j] = max(self.max_range.get(j, 0.0), float(rng[i]))
+            self.max_range[j] = max(self.max_range.get(j, 0.0), float(reach[i]))
             if j not in self.landmarks:
                 # l = g(x, z): the inverse model at the current estimate of the observing pose
                 self.landmarks[j] = k
-                v.insert(L(j), geo.landmark_from_range_bearing(guess, [rng[i], brg[i]]))
+                v.insert(L(j), self.model.invert1(guess, zs[i]))
                 new.append(j)
         for j, h in earlier:
             if j not in new:
                 raise EstimatorError(f"{where}earlier observation of l{j}, which is not new")
-            r, b = float(h.z[0]), float(h.z[1])
             self.observation_factors.append((self.graph.size() + g.size(), h.row, j))
-            g.add(observation_factor(h.k, j, r, b, self.noise))
-            self.max_range[j] = max(self.max_range[j], r)
+            g.add(self.obs.factor(h.k, j, h.z))
+            self.max_range[j] = max(self.max_range[j], float(self.model.in_view(h.z)[0][0]))
         self.graph.push_back(g)
         self.n_fed += ids.size
         self.k = k
-        self.n_odometry += 1
+        self.started = True
+        self.n_odometry += int(k > 0)
         self.n_observations += int(np.count_nonzero(assoc >= 0)) + len(earlier)
         return StepFactors(g, v, guess, assoc, new)
 

@@ -15,6 +15,7 @@ loss on the landmark factors), ``isam2-nn`` and ``isam2-jcbb``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import gtsam
 import numpy as np
@@ -29,7 +30,7 @@ from slamcmp.estimators.gtsam_frontend import (
     FrontEndOptions,
     robust_noise,
 )
-from slamcmp.estimators.gtsam_graph import GraphBuilder, describe_gtsam_error, observation_noise
+from slamcmp.estimators.gtsam_graph import GraphBuilder, describe_gtsam_error
 from slamcmp.estimators.gtsam_results import final_estimate, poses_from, query_pose
 from slamcmp.estimators.registry import register
 from slamcmp.validate import enforce, option
@@ -68,8 +69,7 @@ def make_builder(info: ScenarioInfo, config: FrontEndOptions) -> GraphBuilder:
     """The GraphBuilder of a smoother, with the configured robust loss on landmark factors."""
     if config.robust_loss == "none":
         return GraphBuilder(info)
-    base = observation_noise(info.sensor.sigma_range, info.sensor.sigma_bearing)
-    return GraphBuilder(info, observation_noise_model=robust_noise(config, base))
+    return GraphBuilder(info, robust=partial(robust_noise, config))
 
 
 def isam2_params(config) -> gtsam.ISAM2Params:

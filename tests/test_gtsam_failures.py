@@ -60,9 +60,9 @@ def _first_obs_at(sc: Scenario, k: int) -> int:
 @pytest.mark.parametrize("name", list(MAKERS))
 def test_nan_measurement(sc, name):
     i = _first_obs_at(sc, 7)
-    rng = sc.observations.range.copy()
-    rng[i] = np.nan
-    run = run_estimator(MAKERS[name](), _with_obs(sc, range=rng))
+    z = sc.observations.z.copy()
+    z[i, 0] = np.nan
+    run = run_estimator(MAKERS[name](), _with_obs(sc, z=z))
     assert run.status == "failed"
     lid = sc.observations.landmark_id[i]
     assert run.message.startswith("step 7: observation 0")

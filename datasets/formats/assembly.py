@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from slamcmp import InputError
-from slamcmp.datasets.formats.codec import Extension, meta_header
+from slamcmp.datasets.formats.codec import Extension, meta_header, observations_from_rows
 from slamcmp.datasets.formats.lines import Line, Measurement, OdometryEdge, fnum
 from slamcmp.datasets.header import sensor_from_dict
 from slamcmp.datasets.types import FloatArray, Observations, Scenario, SensorSpec
@@ -231,20 +231,29 @@ def _assemble_native(
         raise mline.error(f"META says {meta['n_steps']} steps, the chain has {n}")
     if any(index.get(k) != k for k in range(n + 1)):
         raise mline.error("a slamcmp file numbers its poses 0..N along the chain")
-    obs = ext.observations if g.fmt == "g2o" else _merge_gtsam_obs(g)
-    for m in obs:
-        k = index.get(m.pose)
-        if k is None or k == 0:
-            raise m.line.error(f"observation at pose {m.pose}: must be a pose 1..{n}")
-    steps = np.array([m.pose for m in obs], dtype=np.int64)
-    if np.any(np.diff(steps) < 0):
-        bad = obs[int(np.nonzero(np.diff(steps) < 0)[0][0]) + 1]
-        raise bad.line.error("observations of a slamcmp file must be in step order")
-    observations = Observations(
-        step=steps,
-        landmark_id=np.array([m.landmark for m in obs], dtype=np.int64),
-        z=np.array([[m.range, m.bearing] for m in obs], dtype=np.float64).reshape(-1, 2),
-    )
+    if ext.obs_rows:
+        observations = observations_from_rows(ext, n)
+        n_graph = sum(1 for r in ext.obs_rows if r[2] >= 0)
+        if n_graph != len(g.measurements):
+            raise mline.error(
+                f"{n_graph} SLAMCMP_OBS landmark rows but {len(g.measurements)} observation "
+                "lines in the graph (was the graph edited? delete the SLAMCMP lines to import "
+                "the graph lines alone)")
+    else:  # written before SLAMCMP_OBS: SLAMCMP_BR (g2o) or BR + SLAMCMP_CLUTTER (GTSAM)
+        obs = ext.observations if g.fmt == "g2o" else _merge_gtsam_obs(g)
+        for m in obs:
+            k = index.get(m.pose)
+            if k is None or k == 0:
+                raise m.line.error(f"observation at pose {m.pose}: must be a pose 1..{n}")
+        steps = np.array([m.pose for m in obs], dtype=np.int64)
+        if np.any(np.diff(steps) < 0):
+            bad = obs[int(np.nonzero(np.diff(steps) < 0)[0][0]) + 1]
+            raise bad.line.error("observations of a slamcmp file must be in step order")
+        observations = Observations(
+            step=steps,
+            landmark_id=np.array([m.landmark for m in obs], dtype=np.int64),
+            z=np.array([[m.range, m.bearing] for m in obs], dtype=np.float64).reshape(-1, 2),
+        )
     header = meta_header(ext)
     lids = np.array([lid for lid, _ in ext.landmarks], dtype=np.int64)
     landmarks_true = None
@@ -287,7 +296,11 @@ def _merge_gtsam_obs(g: GraphFile) -> list[Measurement]:
 
 
 def cross_check_g2o_observations(g: GraphFile) -> None:
-    """In a g2o file of ours, the exact SLAMCMP_BR lines must match the EDGE_SE2_XY lines."""
+    """In a g2o file of ours, the exact SLAMCMP_OBS (or, written before them, SLAMCMP_BR)
+    lines must match the EDGE_SE2_XY lines."""
+    if g.ext.obs_rows:
+        _cross_check_obs_rows(g)
+        return
     ext_obs = [m for m in g.ext.observations if m.landmark >= 0]
     if len(ext_obs) != len(g.measurements):
         where = g.ext.meta_line.where() if g.ext.meta_line else str(g.path)
@@ -303,5 +316,29 @@ def cross_check_g2o_observations(g: GraphFile) -> None:
             py - b.xy[1]
         ) > tol:
             raise a.line.error(
+                f"does not match the EDGE_SE2_XY at line {b.line.number} (was the graph "
+                "edited? delete the SLAMCMP lines to import the graph lines alone)")
+
+
+def _cross_check_obs_rows(g: GraphFile) -> None:
+    """SLAMCMP_OBS landmark rows against the EDGE_SE2_XY lines, one for one: the same pose,
+    landmark and body-frame point (the point itself under the point model, the range-bearing
+    row converted otherwise)."""
+    assert g.ext.meta is not None
+    point = g.ext.meta["sensor"].get("model", "range-bearing") == "point"
+    rows = [r for r in g.ext.obs_rows if r[2] >= 0]
+    if len(rows) != len(g.measurements):
+        where = g.ext.meta_line.where() if g.ext.meta_line else str(g.path)
+        raise InputError(
+            f"{where}: {len(rows)} SLAMCMP_OBS landmark lines but {len(g.measurements)} "
+            "EDGE_SE2_XY lines (was the graph edited? delete the SLAMCMP lines to import the "
+            "graph lines alone)")
+    for (line, k, lid, z, _), b in zip(rows, g.measurements, strict=True):
+        px, py = (z[0], z[1]) if point else (z[0] * math.cos(z[1]), z[0] * math.sin(z[1]))
+        tol = 1e-9 * (1.0 + math.hypot(px, py))
+        assert b.xy is not None
+        if (k, lid) != (b.pose, b.landmark) or abs(px - b.xy[0]) > tol or abs(
+                py - b.xy[1]) > tol:
+            raise line.error(
                 f"does not match the EDGE_SE2_XY at line {b.line.number} (was the graph "
                 "edited? delete the SLAMCMP lines to import the graph lines alone)")

@@ -9,9 +9,11 @@ starting with '#' (and at a ``FIX`` line), measured; so our writers emit neither
 Tags common to both formats (this module): META (the scenario header of
 :func:`slamcmp.datasets.header.scenario_header` with the format and the landmark id offset, as
 JSON over as many lines as needed), RECIPE (JSON, idem), LANDMARK (id [x y]), POSE_TRUE (k x y
-theta), CLOSURE and LANDMARK_EVENT (one JSON object each). Format-specific tags (g2o's BR and
-ODOMETRY_COV, GTSAM's CLUTTER) are parsed by the format modules from the line
-:func:`parse_extension` hands back.
+theta), CLOSURE and LANDMARK_EVENT (one JSON object each), and OBS (one per observation row:
+step, landmark id, z in the sensor's model, and its covariance when the scenario has one; the
+exact observations, clutter and step 0 included). Format-specific tags (g2o's ODOMETRY_COV; BR
+and GTSAM's CLUTTER, which files written before OBS carry) are parsed by the format modules
+from the line :func:`parse_extension` hands back.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from slamcmp import InputError
-from slamcmp.datasets.formats.lines import Line, Measurement, fnums
+from slamcmp.datasets.formats.lines import Line, Measurement, check_pd, fnums
 from slamcmp.datasets.header import (
     field_error,
     number,
@@ -32,7 +34,7 @@ from slamcmp.datasets.header import (
     scenario_header,
     sensor_from_dict,
 )
-from slamcmp.datasets.types import ClosureEvent, FloatArray, LandmarkEvent, Scenario
+from slamcmp.datasets.types import ClosureEvent, FloatArray, LandmarkEvent, Observations, Scenario
 
 EXT_PREFIX = "SLAMCMP_"
 EXT_VERSION = 1
@@ -123,6 +125,45 @@ def extension_lines(scenario: Scenario, fmt: str, landmark_offset: int) -> list[
     return out
 
 
+def observation_ext_lines(scenario: Scenario) -> list[str]:
+    """One ``SLAMCMP_OBS 1 <row> <step> <landmark id> <z1> <z2> [c11 c12 c22]`` line per
+    observation row (clutter included): the exact observations in the sensor's model, with
+    their own covariance when the scenario has one."""
+    o = scenario.observations
+    out = []
+    for i in range(len(o)):
+        tail = ""
+        if o.cov is not None:
+            c = o.cov[i]
+            tail = " " + fnums([c[0, 0], c[0, 1], c[1, 1]])
+        out.append(ext("OBS", i, f"{int(o.step[i])} {int(o.landmark_id[i])} "
+                                 f"{fnums(o.z[i])}{tail}"))
+    return out
+
+
+def observations_from_rows(ext: Extension, n: int) -> Observations:
+    """The Observations of a file of ours from its SLAMCMP_OBS rows (steps 0..n, in order;
+    every row with a covariance or none)."""
+    rows = ext.obs_rows
+    for line, k, _, _, _ in rows:
+        if not 0 <= k <= n:
+            raise line.error(f"step {k}: must be a step 0..{n}")
+    steps = np.array([r[1] for r in rows], dtype=np.int64)
+    if np.any(np.diff(steps) < 0):
+        bad = rows[int(np.nonzero(np.diff(steps) < 0)[0][0]) + 1][0]
+        raise bad.error("observations of a slamcmp file must be in step order")
+    with_cov = [r[4] is not None for r in rows]
+    if any(with_cov) and not all(with_cov):
+        bad = rows[with_cov.index(not with_cov[0])][0]
+        raise bad.error("every SLAMCMP_OBS line gives a covariance or none does")
+    return Observations(
+        step=steps,
+        landmark_id=np.array([r[2] for r in rows], dtype=np.int64),
+        z=np.array([r[3] for r in rows], dtype=np.float64).reshape(-1, 2),
+        cov=np.array([r[4] for r in rows]) if rows and with_cov[0] else None,
+    )
+
+
 def check_writable(scenario: Scenario) -> None:
     """Refuse what the text formats cannot carry exactly (non-finite data, asymmetric Q)."""
     for name in ("odometry", "odometry_cov", "prior_mean", "prior_cov"):
@@ -156,6 +197,9 @@ class Extension:
     landmark_events: list[LandmarkEvent] = field(default_factory=list)
     odometry_cov: dict[int, tuple[Line, FloatArray]] = field(default_factory=dict)
     observations: list[Measurement] = field(default_factory=list)
+    #: SLAMCMP_OBS rows: (line, step, landmark id, z (2,), covariance (2, 2) or None)
+    obs_rows: list[tuple[Line, int, int, FloatArray, FloatArray | None]] = field(
+        default_factory=list)
 
     @property
     def present(self) -> bool:
@@ -227,6 +271,22 @@ def parse_extension(line: Line, ext: Extension, fmt: str) -> Line | None:
                                              int(d["gap_steps"]), float(d["gap_path_m"])))
         except (KeyError, TypeError, ValueError) as exc:
             raise line.error(f"bad closure ({exc!r})") from None
+    elif tag == "SLAMCMP_OBS":
+        line.expect((5, 8))
+        k = line.int_id(1, "step")
+        lid = line.int_id(2, "landmark id", allow_negative=True)
+        if lid < -1:
+            raise line.error(f"landmark id {lid} (only -1 marks clutter)")
+        z = np.array(line.nums(3, ["z1", "z2"]), dtype=np.float64)
+        cov = None
+        if len(line.fields) == 8:
+            c11, c12, c22 = line.nums(5, ["c11", "c12", "c22"])
+            cov = np.array([[c11, c12], [c12, c22]])
+            check_pd(line, cov, "observation covariance")
+        if int(line.fields[0]) != len(ext.obs_rows):
+            raise line.error(f"observation row {line.fields[0]} out of order (expected "
+                             f"{len(ext.obs_rows)})")
+        ext.obs_rows.append((line, k, lid, z, cov))
     elif tag == "SLAMCMP_LANDMARK_EVENT":
         d = _json(line, "object")
         try:

@@ -48,6 +48,7 @@ from slamcmp.datasets.formats.codec import (
     ext,
     extension_lines,
     finish_extension,
+    observation_ext_lines,
     parse_extension,
 )
 from slamcmp.datasets.formats.lines import (
@@ -65,7 +66,7 @@ from slamcmp.datasets.formats.lines import (
     write_text,
 )
 from slamcmp.datasets.types import Scenario
-from slamcmp.geometry import compose_many, landmark_from_range_bearing
+from slamcmp.geometry import compose_many
 
 FORMAT = "g2o"
 EXTENSION = ".g2o"
@@ -193,11 +194,14 @@ def g2o_lines(scenario: Scenario) -> list[str]:
     check_writable(s)
     n = s.n_steps
     offset = n + 1
-    out = extension_lines(s, FORMAT, offset)
+    out = extension_lines(s, FORMAT, offset) + observation_ext_lines(s)
     dr = compose_many(s.prior_mean, s.odometry)  # VERTEX_SE2 = dead reckoning
     for k, p in enumerate(dr):
         out.append(f"VERTEX_SE2 {k} {fnums(p)}")
     obs = s.observations
+    if len(obs) and (obs.step[0] < 0 or obs.step[-1] > n):
+        raise InputError(f"scenario {s.name!r}: observation steps outside 0..{n}")
+    model = s.sensor.measurement
     first_seen: dict[int, int] = {}
     for i in range(len(obs)):
         lid = int(obs.landmark_id[i])
@@ -205,28 +209,34 @@ def g2o_lines(scenario: Scenario) -> list[str]:
             first_seen[lid] = i
     for lid in sorted(first_seen):
         i = first_seen[lid]
-        xy = landmark_from_range_bearing(dr[obs.step[i]], [obs.range[i], obs.bearing[i]])
-        out.append(f"VERTEX_XY {offset + lid} {fnums(xy)}")
-    bounds = np.searchsorted(obs.step, np.arange(1, n + 2))
+        out.append(f"VERTEX_XY {offset + lid} {fnums(model.invert1(dr[obs.step[i]], obs.z[i]))}")
+    bounds = np.searchsorted(obs.step, np.arange(0, n + 2))
+
+    def point_edges(k: int) -> None:
+        for i in range(bounds[k], bounds[k + 1]):
+            lid = int(obs.landmark_id[i])
+            if lid < 0:
+                continue  # clutter has no landmark vertex: SLAMCMP_OBS only
+            R = s.sensor.R if obs.cov is None else obs.cov[i]
+            if model.name == "point":
+                p, P = obs.z[i], R  # the measurement itself: no conversion
+            else:
+                r, b = float(obs.z[i, 0]), float(obs.z[i, 1])
+                c, sn = math.cos(b), math.sin(b)
+                G = np.array([[c, -r * sn], [sn, r * c]])  # dp/dz, z = [r, b]
+                p, P = np.array([r * c, r * sn]), G @ R @ G.T
+            I = np.linalg.inv(P)
+            out.append(f"EDGE_SE2_XY {k} {offset + lid} {fnums(p)} "
+                       f"{fnum(I[0, 0])} {fnum(0.5 * (I[0, 1] + I[1, 0]))} {fnum(I[1, 1])}")
+
+    point_edges(0)
     for k in range(1, n + 1):
         Q = s.odometry_cov[k - 1]
         info = np.linalg.inv(Q)
         info = 0.5 * (info + info.T)
         out.append(f"EDGE_SE2 {k - 1} {k} {fnums(s.odometry[k - 1])} {fnums(upper_triangle(info))}")
         out.append(ext("ODOMETRY_COV", k, fnums(upper_triangle(Q))))
-        for i in range(bounds[k - 1], bounds[k]):
-            lid, r, b = int(obs.landmark_id[i]), float(obs.range[i]), float(obs.bearing[i])
-            out.append(ext("BR", k, f"{lid} {fnum(r)} {fnum(b)}"))
-            if lid < 0:
-                continue  # clutter has no landmark vertex: comment line only
-            c, sn = math.cos(b), math.sin(b)
-            G = np.array([[c, -r * sn], [sn, r * c]])  # dp/dz, z = [r, b]
-            P = G @ s.sensor.R @ G.T
-            I = np.linalg.inv(P)
-            out.append(f"EDGE_SE2_XY {k} {offset + lid} {fnum(r * c)} {fnum(r * sn)} "
-                       f"{fnum(I[0, 0])} {fnum(0.5 * (I[0, 1] + I[1, 0]))} {fnum(I[1, 1])}")
-    if len(obs) and (obs.step[0] < 1 or obs.step[-1] > n):
-        raise InputError(f"scenario {s.name!r}: observation steps outside 1..{n}")
+        point_edges(k)
     return out
 
 

@@ -45,9 +45,9 @@ from slamcmp import InputError
 from slamcmp.datasets.formats.assembly import GraphFile, assemble
 from slamcmp.datasets.formats.codec import (
     check_writable,
-    ext,
     extension_lines,
     finish_extension,
+    observation_ext_lines,
     parse_extension,
 )
 from slamcmp.datasets.formats.lines import (
@@ -140,6 +140,11 @@ def parse_gtsam_text(
             i, l = line.int_id(0, "pose id"), line.int_id(1, "landmark id")
             lx, ly = line.nums(2, ["lx", "ly"])
             cxx, _cxy, cyy = line.nums(4, ["c_xx", "c_xy", "c_yy"])
+            if g.ext.present:  # a file of ours: SLAMCMP_OBS carries the exact measurement
+                g.measurements.append(Measurement(line, i, l, math.hypot(lx, ly),
+                                                  math.atan2(ly, lx), math.nan, math.nan,
+                                                  xy=(lx, ly)))
+                continue
             if lx == 0.0 and ly == 0.0:
                 raise line.error("landmark at the pose itself (range 0) has no bearing")
             if not (abs(cxx - cyy) < 1e-4 and cxx > 0.0):
@@ -197,21 +202,32 @@ def gtsam_text_lines(scenario: Scenario) -> list[str]:
     check_writable(s)
     n = s.n_steps
     obs = s.observations
-    if len(obs) and (obs.step[0] < 1 or obs.step[-1] > n):
-        raise InputError(f"scenario {s.name!r}: observation steps outside 1..{n}")
-    out = extension_lines(s, FORMAT, 0)
+    if len(obs) and (obs.step[0] < 0 or obs.step[-1] > n):
+        raise InputError(f"scenario {s.name!r}: observation steps outside 0..{n}")
+    out = extension_lines(s, FORMAT, 0) + observation_ext_lines(s)
     out.append(f"VERTEX2 0 {fnums(s.prior_mean)}")
-    sb, sr = s.sensor.sigma_bearing, s.sensor.sigma_range
-    bounds = np.searchsorted(obs.step, np.arange(1, n + 2))
+    point = s.sensor.model == "point"
+    bounds = np.searchsorted(obs.step, np.arange(0, n + 2))
+
+    def landmark_lines(k: int) -> None:
+        for i in range(bounds[k], bounds[k + 1]):
+            lid = int(obs.landmark_id[i])
+            if lid < 0:
+                continue  # clutter: SLAMCMP_OBS only
+            R = s.sensor.R if obs.cov is None else obs.cov[i]
+            z1, z2 = float(obs.z[i, 0]), float(obs.z[i, 1])
+            if point:  # GTSAM's LANDMARK line: the point in the frame of pose k and its cov
+                out.append(f"LANDMARK {k} {lid} {fnum(z1)} {fnum(z2)} "
+                           f"{fnums([R[0, 0], R[0, 1], R[1, 1]])}")
+            else:
+                sr, sb = math.sqrt(R[0, 0]), math.sqrt(R[1, 1])
+                out.append(f"BR {k} {lid} {fnum(z2)} {fnum(z1)} {fnum(sb)} {fnum(sr)}")
+
+    landmark_lines(0)
     for k in range(1, n + 1):
         cov = upper_triangle(s.odometry_cov[k - 1])
         out.append(f"ODOMETRY {k - 1} {k} {fnums(s.odometry[k - 1])} {fnums(cov)}")
-        for i in range(bounds[k - 1], bounds[k]):
-            lid, r, b = int(obs.landmark_id[i]), float(obs.range[i]), float(obs.bearing[i])
-            if lid < 0:
-                out.append(ext("CLUTTER", k, f"{fnum(r)} {fnum(b)}"))
-            else:
-                out.append(f"BR {k} {lid} {fnum(b)} {fnum(r)} {fnum(sb)} {fnum(sr)}")
+        landmark_lines(k)
     return out
 
 

@@ -182,7 +182,8 @@ class OdometryEdge:
 @dataclass
 class Measurement:
     """One landmark observation read from a graph line (or an extension line): range [m],
-    bearing [rad] and their sigmas (NaN when the line carries none)."""
+    bearing [rad] and their sigmas (NaN when the line carries none); a point line (g2o
+    EDGE_SE2_XY, GTSAM LANDMARK) also keeps the point and its covariance as given."""
 
     line: Line
     pose: int
@@ -191,7 +192,8 @@ class Measurement:
     bearing: float
     sigma_range: float
     sigma_bearing: float
-    xy: tuple[float, float] | None = None  # body-frame point (g2o edges), for cross-checks
+    xy: tuple[float, float] | None = None  # body-frame point (g2o edges, GTSAM LANDMARK)
+    cov_xy: FloatArray | None = None  # its covariance (2x2), when the line gives one
 
 
 def read_vertex(
