@@ -89,6 +89,21 @@ def _add_dataset(sub: argparse._SubParsersAction) -> None:
                     help="mrclam: fit the noise on the first F of the run (default 1: all)")
     im.add_argument("--keep-range-bias", action="store_true",
                     help="mrclam: do not remove the fitted range bias from the ranges")
+    im.add_argument("--pose0", choices=["keep", "drop", "error"],
+                    help="g2o/gtsam: observations made at the first pose (default keep: "
+                         "step 0)")
+    im.add_argument("--sigma-policy", choices=["per-observation", "median", "max", "constant"],
+                    help="g2o/gtsam: each observation keeps its covariance (default), or one "
+                         "sensor sigma from them")
+    im.add_argument("--measurement", choices=["auto", "point", "range-bearing"],
+                    help="g2o: EDGE_SE2_XY as points (auto, the default) or converted to "
+                         "range-bearing to first order")
+    im.add_argument("--dt", type=float, metavar="S",
+                    help="g2o/gtsam: seconds per step (default 1, nominal)")
+    im.add_argument("--noise-format", choices=["auto", "cov", "graph", "g2o", "toro"],
+                    help="gtsam: layout of the edges' noise values (GTSAM's NoiseFormat)")
+    im.add_argument("--skip-unknown", action="store_true",
+                    help="g2o/gtsam: skip lines with unknown tags (counted) instead of failing")
     im.set_defaults(func=lambda a: _dataset("import", a))
 
     ex = dsub.add_parser("export", help="write a dataset folder as g2o or GTSAM text")

@@ -196,14 +196,19 @@ def _sha256(path: Path) -> str:
 
 def describe_path(source: str) -> dict[str, Any]:
     """What a run's manifest records of a path source: {"path" (absolute), "format",
-    "files": {name: sha256}} (a folder: each of its files, by name). The data is read once
-    here, so that bad data is one error before any work (and before a run directory exists)."""
+    "files": {name: sha256}} (a folder: each of its files, by name), and "import": what the
+    import kept, converted, dropped and guessed (one line each) when the reader says. The data
+    is read once here, so that bad data is one error before any work (and before a run
+    directory exists)."""
     path = Path(source).expanduser().resolve()
     fmt = path_format(path)
     files = sorted(p for p in path.iterdir() if p.is_file()) if fmt == "folder" else [path]
     digests = {p.name: _sha256(p) for p in files}
-    load_path(source)
-    return {"path": str(path), "format": fmt, "files": digests}
+    lines = load_path(source).recipe.get("import")
+    out: dict[str, Any] = {"path": str(path), "format": fmt, "files": digests}
+    if isinstance(lines, list) and lines:
+        out["import"] = [str(x) for x in lines]  # what the import kept, dropped, guessed
+    return out
 
 
 def load_path(source: str) -> Scenario:

@@ -27,10 +27,27 @@ def cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def sensor_text(s: Scenario) -> str:
+    """The sensor in one line: model, limits, noise, detection, clutter."""
+    sn = s.sensor
+    if sn.model == "point":
+        noise = f"point model, sigma {sn.sigma_x:g} / {sn.sigma_y:g} m (x / y, robot frame)"
+        if sn.corr_xy:
+            noise += f", correlation {sn.corr_xy:g}"
+    else:
+        noise = f"range-bearing, sigma {sn.sigma_range:g} m / {sn.sigma_bearing:g} rad"
+    if s.observations.cov is not None:
+        noise += " (each observation has its own covariance; these are the medians)"
+    return (f"{noise}; range {sn.min_range:g}..{sn.max_range:g} m, fov "
+            f"{np.degrees(sn.fov):.0f} deg, detection {sn.detection_prob:g}, "
+            f"clutter {sn.spurious_rate:g}/step")
+
+
 def summary_lines(s: Scenario) -> list[str]:
     """The lines ``dataset show`` prints for a scenario."""
     obs = s.observations
     per_step = np.bincount(obs.step, minlength=s.n_steps + 1)[1:]
+    at0 = int(np.count_nonzero(obs.step == 0))
     spurious = int(np.count_nonzero(obs.landmark_id == SPURIOUS_ID))
     poses = s.poses_true if s.poses_true is not None else compose_many(s.prior_mean, s.odometry)
     which = "ground truth" if s.poses_true is not None else "dead reckoning"
@@ -40,12 +57,10 @@ def summary_lines(s: Scenario) -> list[str]:
         f"path length   {path_length(poses)[-1]:.1f} m ({which})",
         f"landmarks     {len(s.landmark_ids)}"
         + ("" if s.landmarks_true is not None else " (ids seen; no true positions)"),
-        f"observations  {len(obs)} ({spurious} spurious); per step mean {per_step.mean():.2f}, "
-        f"min {per_step.min()}, max {per_step.max()}",
-        f"sensor        range {s.sensor.min_range:g}..{s.sensor.max_range:g} m, fov "
-        f"{np.degrees(s.sensor.fov):.0f} deg, sigma {s.sensor.sigma_range:g} m / "
-        f"{s.sensor.sigma_bearing:g} rad, detection {s.sensor.detection_prob:g}, "
-        f"clutter {s.sensor.spurious_rate:g}/step",
+        f"observations  {len(obs)} ({spurious} spurious"
+        + (f", {at0} at the prior pose (step 0)" if at0 else "")
+        + f"); per step mean {per_step.mean():.2f}, min {per_step.min()}, max {per_step.max()}",
+        f"sensor        {sensor_text(s)}",
         f"closures      {len(s.closures)}"
         + (": " + ", ".join(f"step {c.step} (landmarks {', '.join(map(str, c.landmark_ids))}; "
                             f"gap {c.gap_steps} steps, {c.gap_path_m:.1f} m)" for c in s.closures)
@@ -58,6 +73,8 @@ def summary_lines(s: Scenario) -> list[str]:
             for e in sorted(s.landmark_events, key=lambda e: (e.step, e.landmark_id))
         )
         lines.append(f"events        {len(s.landmark_events)}: {ev}")
+    for i, line in enumerate(s.recipe.get("import", []) or []):
+        lines.append(f"{'import' if i == 0 else '':14s}{line}")
     return lines
 
 

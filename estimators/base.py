@@ -5,7 +5,8 @@ An estimator is fed exactly what a robot would have:
     est.reset(info, rng)            # prior, noise models, sensor limits, a known map when the
                                     # scenario gives one; a random generator of its own
                                     # (no ground truth)
-    for step in scenario.steps():   # k = 1..N
+    for step in scenario.steps():   # k = 1..N (and k = 0 first when something is observed
+                                    # at the prior pose: update without predicting)
         se = est.step(step)         # -> StepEstimate (online estimate of pose k, diagnostics)
     final = est.finish()            # -> Estimate (every pose, the map, status, counters)
 
@@ -148,8 +149,9 @@ class EstimatorRun:
     online_poses (N+1, 3) and online_covs (N+1, 3, 3): row k is the online estimate of pose k
     (row 0 is the prior), NaN rows where the estimator had none (``has_online`` False for batch).
     nis_step / nis / nis_dof (U,): every filter update. associations (K,): aligned with the
-    scenario's observation rows. step_time_s (N,): wall time of each step() call; finish_time_s:
-    of finish(). revisions: past-pose corrections at the steps asked for. n_landmarks (N,).
+    scenario's observation rows. step_time_s (N,): wall time of each step() call (step 0's
+    counts in step 1's); finish_time_s: of finish(). revisions: past-pose corrections at the
+    steps asked for. n_landmarks (N,).
     """
 
     estimator: str
@@ -258,7 +260,8 @@ class _Collector:
             self.nis_dof.append(np.asarray(se.nis_dof, dtype=np.int64))
         if se.associations.size:
             self.assoc[obs_start : obs_start + se.associations.size] = se.associations
-        self.n_landmarks[k - 1] = se.n_landmarks
+        if k > 0:
+            self.n_landmarks[k - 1] = se.n_landmarks
         self.n_gated += se.n_gated
 
     def run(self, name: str, options: dict[str, Any] | None, status: str, message: str,
@@ -321,7 +324,8 @@ def run_estimator(
     status, message, failed_step = "ok", "", None
     final: Estimate | None = None
     revision_set = frozenset(revision_steps)
-    obs_start = np.searchsorted(scenario.observations.step, np.arange(1, n + 2))
+    obs_start = np.searchsorted(scenario.observations.step, np.arange(0, n + 2))  # by step k
+    t_step0 = 0.0  # the time of step 0 (observations at the prior pose) counts in step 1's
     if rng is None:
         rng = estimator_rng(0, 0, name)
 
@@ -337,10 +341,14 @@ def run_estimator(
             before = estimator.trajectory() if k in revision_set else None
             t0 = time.perf_counter()
             se = estimator.step(step)
-            acc.step_time[k - 1] = time.perf_counter() - t0
+            dt = time.perf_counter() - t0
+            if k == 0:
+                t_step0 = dt
+            else:
+                acc.step_time[k - 1] = dt + (t_step0 if k == 1 else 0.0)
             if before is not None:
                 acc.revisions.append(_revision(k, before, estimator.trajectory()))
-            acc.add(k, se, int(obs_start[k - 1]))
+            acc.add(k, se, int(obs_start[k]))
         k = n + 1
         t0 = time.perf_counter()
         final = estimator.finish()

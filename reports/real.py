@@ -16,13 +16,22 @@ from slamcmp.reports.text import DASH, fmt
 
 
 def real_section(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str, Any] | None:
-    """{"figure": maps over each other (or None), "table": metric table}; None for
-    simulated data."""
+    """{"figure": maps over each other (or None), "table": metric table, "import": the
+    import's lines}; None for simulated data."""
     if not sc.recorded:
         return None
     fig = overlay_figure(sink, sc)
     m = data.metrics[data.metrics["scenario"].astype(str) == sc.name]
-    return {"figure": fig, "table": metric_table(m, sc.estimators)}
+    return {"figure": fig, "table": metric_table(m, sc.estimators),
+            "import": import_lines(data.manifest, sc.name)}
+
+
+def import_lines(manifest: dict[str, Any], name: str) -> list[str]:
+    """What the import of scenario ``name`` kept, converted, dropped and guessed (the lines
+    the run's manifest records for a path source; [] for other data)."""
+    rec = (manifest.get("config", {}).get("recipes", {}) or {}).get(name)
+    lines = rec.get("import") if isinstance(rec, dict) else None
+    return [str(x) for x in lines] if isinstance(lines, list) else []
 
 
 def recorded_ate_table(data: RunData, scenarios: list[Scenario]) -> dict[str, Any] | None:

@@ -215,7 +215,7 @@ def test_sensor_sigma_zero(folder):
     assert "sensor.sigma_range" in msg and "0.0" in msg
 
 
-@pytest.mark.parametrize("bad", ["321", "0"])
+@pytest.mark.parametrize("bad", ["321", "-1"])
 def test_observation_of_a_step_that_does_not_exist(folder, bad):
     set_cell(folder / "observations.csv", 10, "step", bad)
     msg = error_of(folder)

@@ -8,10 +8,13 @@ the :class:`~slamcmp.datasets.types.Scenario`:
 * a file this package wrote (it has a SLAMCMP_META line) comes back exactly: the extension
   lines give the header, the ground truth and the exact observations;
 * a foreign file: pose 0 is the first pose of the chain (its vertex, if any, is the prior
-  mean, with :data:`DEFAULT_PRIOR_COV`); observations sorted by step then landmark id; one
-  sensor sigma from the per-observation ones by ``sigma_policy``; range limits and field of
-  view from the observations (:func:`_envelope`); dt nominal (:data:`NOMINAL_DT`). The sensor
-  so derived is checked as a scenario.json's is (:func:`slamcmp.datasets.header.sensor_from_dict`).
+  mean, with :data:`DEFAULT_PRIOR_COV`); observations sorted by step then landmark id, those
+  made at the first pose kept as step 0; point measurements (g2o's EDGE_SE2_XY) stay points;
+  every observation keeps its own covariance (or one sensor sigma by ``sigma_policy``); range
+  limits and field of view from the observations (:func:`_envelope`); dt nominal
+  (:data:`NOMINAL_DT`). The sensor so derived is checked as a scenario.json's is
+  (:func:`slamcmp.datasets.header.sensor_from_dict`). ``recipe["import"]`` says, one line
+  each, what was kept, converted, dropped and guessed.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from slamcmp.datasets.formats.codec import Extension, meta_header, observations_
 from slamcmp.datasets.formats.lines import Line, Measurement, OdometryEdge, fnum
 from slamcmp.datasets.header import sensor_from_dict
 from slamcmp.datasets.types import FloatArray, Observations, Scenario, SensorSpec
+from slamcmp.measurement import model as measurement_model
 
 #: Prior of pose 0 when a file says nothing about it: sigma 1 mm / 1 mrad (it anchors the frame).
 DEFAULT_PRIOR_COV = np.diag([1e-6, 1e-6, 1e-6])
@@ -35,8 +39,9 @@ DEFAULT_PRIOR_COV = np.diag([1e-6, 1e-6, 1e-6])
 #: dt [s] of an imported file without timestamps (nominal; see docs/formats.md).
 NOMINAL_DT = 1.0
 
-SIGMA_POLICIES = ("median", "max", "constant")
-POSE0_POLICIES = ("drop", "error")
+SIGMA_POLICIES = ("per-observation", "median", "max", "constant")
+POSE0_POLICIES = ("keep", "drop", "error")
+MEASUREMENTS = ("auto", "range-bearing", "point")
 
 
 @dataclass
@@ -102,27 +107,33 @@ def link_chain(g: GraphFile) -> list[OdometryEdge]:
 
 
 def _policy_value(values: np.ndarray, policy: str, what: str, path: Path) -> float:
-    if policy == "median":
+    if policy in ("median", "per-observation"):
         return float(np.median(values))
     if policy == "max":
         return float(np.max(values))
     lo, hi = float(np.min(values)), float(np.max(values))
-    if hi > lo * (1.0 + 1e-12):
+    if hi - lo > 1e-12 * max(abs(lo), abs(hi)):
         raise InputError(
             f"{path}: {what} varies between observations ({fnum(lo)} .. {fnum(hi)}); a scenario "
             "has one sensor sigma: read with sigma_policy='median' or 'max'")
     return hi
 
 
-def _envelope(obs: Observations) -> dict[str, float]:
+def _envelope(obs: Observations, model: str) -> dict[str, float]:
     """Sensor limits from the observations (at least one): max_range and min_range [m] the
     largest and smallest range, fov [rad] twice the largest |bearing| (at most 2 pi). Where the
     observations cannot bound a limit (every range equal, every bearing 0) it takes its
     no-limit value (min_range 0, fov 2 pi), as a sensor needs min_range < max_range, fov > 0."""
-    lo, hi = float(np.min(obs.range)), float(np.max(obs.range))
-    fov = float(min(2.0 * math.pi, 2.0 * np.max(np.abs(obs.bearing))))
+    r, b = measurement_model(model).in_view(obs.z)
+    lo, hi = float(np.min(r)), float(np.max(r))
+    fov = float(min(2.0 * math.pi, 2.0 * np.max(np.abs(b))))
     return {"max_range": hi, "min_range": lo if lo < hi else 0.0,
             "fov": fov if fov > 0.0 else 2.0 * math.pi}
+
+
+def _spread(v: np.ndarray) -> str:
+    lo, med, hi = float(np.min(v)), float(np.median(v)), float(np.max(v))
+    return f"{lo:.4g}" if hi <= lo * (1 + 1e-12) else f"{lo:.4g} .. {hi:.4g} (median {med:.4g})"
 
 
 def assemble(
@@ -131,15 +142,27 @@ def assemble(
     name: str | None = None,
     dt: float | None = None,
     source: str | None = None,
-    sigma_policy: str = "median",
-    pose0_observations: str = "drop",
+    sigma_policy: str = "per-observation",
+    pose0_observations: str = "keep",
+    measurement: str = "auto",
 ) -> Scenario:
-    """Build the Scenario from what a reader parsed (see the module docstring)."""
+    """Build the Scenario from what a reader parsed (see the module docstring).
+
+    Options for a foreign file: ``sigma_policy`` "per-observation" (each observation keeps its
+    own covariance; the sensor's sigmas are the medians) | "median" | "max" | "constant" (one
+    sensor sigma for every row); ``pose0_observations`` "keep" (step 0) | "drop" | "error";
+    ``measurement`` "auto" (point measurements, g2o's EDGE_SE2_XY, stay points; GTSAM's BR
+    lines are range-bearing) | "range-bearing" (points converted to first order) | "point"
+    (the file's measurements must be points). What was kept, converted, dropped and guessed is
+    in ``recipe["import"]``, one line each.
+    """
     if sigma_policy not in SIGMA_POLICIES:
         raise InputError(f"sigma_policy must be one of {SIGMA_POLICIES}, got {sigma_policy!r}")
     if pose0_observations not in POSE0_POLICIES:
         raise InputError(
             f"pose0_observations must be one of {POSE0_POLICIES}, got {pose0_observations!r}")
+    if measurement not in MEASUREMENTS:
+        raise InputError(f"measurement must be one of {MEASUREMENTS}, got {measurement!r}")
     chain = link_chain(g)
     index = {chain[0].i: 0}
     for k, e in enumerate(chain, start=1):
@@ -150,9 +173,19 @@ def assemble(
     if g.ext.meta is not None:
         return _assemble_native(g, chain, index, odometry, odometry_cov)
 
+    points = [m for m in g.measurements if m.cov_xy is not None]
+    model = measurement
+    if model == "auto":
+        model = "point" if g.measurements and len(points) == len(g.measurements) else \
+            "range-bearing"
+    if model == "point" and len(points) != len(g.measurements):
+        bad = next(m for m in g.measurements if m.cov_xy is None)
+        raise bad.line.error("not a point measurement (measurement='point' needs every "
+                             "observation line to be one, e.g. g2o's EDGE_SE2_XY)")
+    point = model == "point"
     # observations in file order, mapped to steps
-    obs: list[tuple[int, int, float, float, Measurement]] = []
-    dropped0 = 0
+    obs: list[tuple[int, int, Measurement]] = []
+    dropped0 = at0 = 0
     for m in g.measurements:
         if m.pose not in index:
             raise m.line.error(f"pose {m.pose} is not on the odometry chain")
@@ -160,40 +193,99 @@ def assemble(
         if k == 0:
             if pose0_observations == "error":
                 raise m.line.error(
-                    "observation made at the first pose; a scenario observes from step 1 on "
-                    "(read with pose0_observations='drop')")
-            dropped0 += 1
-            continue
-        obs.append((k, m.landmark, m.range, m.bearing, m))
+                    "observation made at the first pose (read with pose0_observations='keep' "
+                    "to keep it as step 0, or 'drop')")
+            if pose0_observations == "drop":
+                dropped0 += 1
+                continue
+            at0 += 1
+        obs.append((k, m.landmark, m))
     # the native order: by step, then landmark id (stable: file order among equals)
-    order = sorted(range(len(obs)), key=lambda i: (obs[i][0], obs[i][1]))
-    obs = [obs[i] for i in order]
+    obs.sort(key=lambda o: (o[0], o[1]))
+    if point:
+        z = np.array([m.xy for _, _, m in obs], dtype=np.float64).reshape(-1, 2)
+        cov = np.array([m.cov_xy for _, _, m in obs], dtype=np.float64).reshape(-1, 2, 2)
+    else:
+        z = np.array([[m.range, m.bearing] for _, _, m in obs], dtype=np.float64).reshape(-1, 2)
+        cov = np.zeros((len(obs), 2, 2))
+        cov[:, 0, 0] = [m.sigma_range**2 for _, _, m in obs]
+        cov[:, 1, 1] = [m.sigma_bearing**2 for _, _, m in obs]
+    per_obs = sigma_policy == "per-observation"
     observations = Observations(
         step=np.array([o[0] for o in obs], dtype=np.int64),
         landmark_id=np.array([o[1] for o in obs], dtype=np.int64),
-        z=np.array([[o[2], o[3]] for o in obs], dtype=np.float64).reshape(-1, 2),
+        z=z,
+        cov=cov if per_obs and obs else None,
     )
     lids = sorted({o[1] for o in obs if o[1] >= 0} | set(g.point_vertices))
     recipe: dict[str, Any] = {"format": g.fmt, "file": str(g.path)}
+    summary = [f"kept: {len(obs)} observations ({at0} at the first pose, kept as step 0), "
+               f"{len(chain)} odometry edges, {len(lids)} landmarks"]
+    n_conv = sum(1 for _, _, m in obs if m.cov_xy is not None) if not point else 0
+    if point:
+        summary.append("converted: none (point measurements kept as points, model 'point')")
+    elif n_conv:
+        summary.append(f"converted: {n_conv} point measurements to range-bearing, to first "
+                       "order (read with measurement='point' to keep them)")
+    else:
+        summary.append("converted: none (range-bearing measurements)")
+    drops = [f"{dropped0} observations at the first pose"] if dropped0 else []
+    drops += [f"{n} '{tag}' lines" for tag, n in sorted(g.skipped.items())]
+    summary.append("dropped: " + (", ".join(drops) if drops else "none"))
+    guessed = [f"dt {NOMINAL_DT if dt is None else float(dt):g} s"
+               + (" (nominal; the file has no times)" if dt is None else " (given)"),
+               f"prior covariance diag({', '.join(f'{v:g}' for v in np.diag(DEFAULT_PRIOR_COV))})"]
     if obs:
-        sr = np.array([o[4].sigma_range for o in obs])
-        sb = np.array([o[4].sigma_bearing for o in obs])
-        sensor = sensor_from_dict(f"{g.path} (sensor derived from the observations)", {
-            "sigma_range": _policy_value(sr, sigma_policy, "sigma_range", g.path),
-            "sigma_bearing": _policy_value(sb, sigma_policy, "sigma_bearing", g.path),
-            **_envelope(observations),
-        })
+        sensor_fields: dict[str, Any] = {"model": model}
+        if point:
+            for key, a, b in (("r_xx", 0, 0), ("r_yy", 1, 1)):
+                recipe[f"{key}_min_median_max"] = [float(np.min(cov[:, a, b])),
+                                                   float(np.median(cov[:, a, b])),
+                                                   float(np.max(cov[:, a, b]))]
+            sx = np.sqrt(cov[:, 0, 0])
+            sy = np.sqrt(cov[:, 1, 1])
+            rho = cov[:, 0, 1] / (sx * sy)
+            sensor_fields.update(
+                sigma_x=_policy_value(sx, sigma_policy, "sigma_x", g.path),
+                sigma_y=_policy_value(sy, sigma_policy, "sigma_y", g.path),
+                corr_xy=_policy_value(rho, sigma_policy, "corr_xy", g.path))
+            noise = f"sigma_x {_spread(sx)} m, sigma_y {_spread(sy)} m"
+        else:
+            sr = np.sqrt(cov[:, 0, 0])
+            sb = np.sqrt(cov[:, 1, 1])
+            sensor_fields.update(
+                sigma_range=_policy_value(sr, sigma_policy, "sigma_range", g.path),
+                sigma_bearing=_policy_value(sb, sigma_policy, "sigma_bearing", g.path))
+            recipe["sigma_range_min_median_max"] = [float(np.min(sr)), float(np.median(sr)),
+                                                    float(np.max(sr))]
+            recipe["sigma_bearing_min_median_max"] = [float(np.min(sb)), float(np.median(sb)),
+                                                      float(np.max(sb))]
+            noise = f"sigma_range {_spread(sr)} m, sigma_bearing {_spread(sb)} rad"
+        env = _envelope(observations, model)
+        sensor = sensor_from_dict(f"{g.path} (sensor derived from the observations)",
+                                  {**sensor_fields, **env, "sigma_range":
+                                   sensor_fields.get("sigma_range", SensorSpec.sigma_range),
+                                   "sigma_bearing": sensor_fields.get("sigma_bearing",
+                                                                      SensorSpec.sigma_bearing)})
         recipe["sigma_policy"] = sigma_policy
-        recipe["sigma_range_min_median_max"] = [float(np.min(sr)), float(np.median(sr)),
-                                                float(np.max(sr))]
-        recipe["sigma_bearing_min_median_max"] = [float(np.min(sb)), float(np.median(sb)),
-                                                  float(np.max(sb))]
+        summary.append(("noise: each observation keeps its own covariance (" if per_obs else
+                        f"noise: one sensor sigma by the {sigma_policy} of the observations' ("
+                        ) + noise + ")")
+        guessed.append(f"sensor limits from the observations: range {env['min_range']:.3g}.."
+                       f"{env['max_range']:.3g} m, field of view "
+                       f"{math.degrees(env['fov']):.0f} deg")
     else:
         sensor = SensorSpec()
+        guessed.append("sensor: the defaults (no observations)")
+    v0 = g.vertices.get(chain[0].i)
+    if v0 is None:
+        guessed.append("prior mean 0 0 0 (no vertex for the first pose)")
+    summary.append("guessed: " + "; ".join(guessed))
     recipe["dropped_pose0_observations"] = dropped0
+    recipe["pose0_observations"] = at0
+    recipe["import"] = summary
     if g.skipped:
         recipe["skipped_lines"] = dict(g.skipped)
-    v0 = g.vertices.get(chain[0].i)
     prior_mean = np.array(v0[1], dtype=np.float64) if v0 is not None else np.zeros(3)
     return Scenario(
         name=name or g.path.stem,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from slamcmp import UsageError
 from slamcmp.datasets.types import Scenario
@@ -16,17 +17,18 @@ IMPORT_FORMATS = ("g2o", "gtsam", "mrclam", "victoria")
 EXPORT_FORMATS = {"g2o": ".g2o", "gtsam": ".txt"}
 
 
-def import_scenario(fmt: str, path: str | Path) -> Scenario:
+def import_scenario(fmt: str, path: str | Path, **options: Any) -> Scenario:
     """Read ``path`` in format ``fmt`` (g2o | gtsam | mrclam | victoria; victoria accepts
-    'builtin' for the copy in the gtsam wheel) with each reader's defaults."""
+    'builtin' for the copy in the gtsam wheel) with each reader's defaults; ``options`` go to
+    the g2o / GTSAM text reader (pose0_observations, sigma_policy, measurement, dt, ...)."""
     if fmt == "g2o":
         from slamcmp.datasets.formats.g2o import read_g2o
 
-        return read_g2o(path)
+        return read_g2o(path, **options)
     if fmt == "gtsam":
         from slamcmp.datasets.formats.gtsam_text import read_gtsam_text
 
-        return read_gtsam_text(path)
+        return read_gtsam_text(path, **options)
     if fmt == "mrclam":
         from slamcmp.datasets.formats.mrclam import load_mrclam
 
@@ -51,48 +53,53 @@ def export_scenario(scenario: Scenario, fmt: str, out: str | Path) -> Path:
     raise UsageError(f"unknown export format {fmt!r} (one of {', '.join(EXPORT_FORMATS)})")
 
 
-def _mrclam_summary(m) -> list[str]:
-    """What an MRCLAM import kept, merged, dropped and fitted: one line each."""
-    c, f = m.counts, m.fit
-    return [
-        f"kept: {c['observations']} landmark observations of {c['measurement_rows']} "
-        f"measurement rows, {c['poses']} poses",
-        f"merged: {c['merged_repeated_odometry_rows']} odometry and "
-        f"{c['merged_repeated_groundtruth_rows']} ground-truth rows with a repeated time "
-        "(the last of each kept)",
-        f"dropped: {c['dropped_robot_rows']} sightings of other robots, "
-        f"{c['dropped_unknown_barcode_rows']} unknown barcodes, "
-        f"{c['dropped_outside_span_rows']} outside the time span, "
-        f"{c['dropped_at_pose0_rows']} at pose 0",
-        f"fitted on {f['fit_poses']} poses / {f['fit_observations']} observations: range bias "
-        f"{f['range_bias_removed_m']:+.3f} m (removed), sigma_range {f['sigma_range']:.3f} m, "
-        f"sigma_bearing {f['sigma_bearing']:.4f} rad, odometry delay "
-        f"{f['odometry_delay_s']:.2f} s, {100 * f['observation_outlier_fraction_3sigma']:.1f} % "
-        "of residuals beyond 3 sigma",
-    ]
+def import_lines(s: Scenario) -> list[str]:
+    """What an import kept, converted, dropped, merged, fitted or guessed, one line each (the
+    reader's ``recipe["import"]``; empty for data that was not imported)."""
+    lines = s.recipe.get("import", [])
+    return [str(x) for x in lines] if isinstance(lines, list) else []
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    """``slamcmp dataset import FORMAT PATH --out DIR [--force]`` -> a native dataset folder."""
+    """``slamcmp dataset import FORMAT PATH --out DIR [options]`` -> a native dataset folder;
+    prints what the import kept, converted, dropped and guessed, one line each."""
     from slamcmp.datasets.io import save_scenario
 
-    lines: list[str] = []
     mrclam_opts = {k: getattr(args, k, None) for k in ("robot", "fit_fraction")}
     keep_bias = bool(getattr(args, "keep_range_bias", False))
     if args.format != "mrclam" and (any(v is not None for v in mrclam_opts.values())
                                     or keep_bias):
         raise UsageError("--robot, --fit-fraction and --keep-range-bias are options of "
                          "the mrclam import")
+    graph_opts = {k: getattr(args, k, None) for k in
+                  ("pose0", "sigma_policy", "measurement", "dt", "noise_format")}
+    skip = bool(getattr(args, "skip_unknown", False))
+    if args.format not in ("g2o", "gtsam") and (
+            any(v is not None for v in graph_opts.values()) or skip):
+        raise UsageError("--pose0, --sigma-policy, --measurement, --dt, --noise-format and "
+                         "--skip-unknown are options of the g2o and gtsam imports")
+    if graph_opts["measurement"] is not None and args.format != "g2o":
+        raise UsageError("--measurement is an option of the g2o import (GTSAM text "
+                         "observations are range-bearing)")
+    if graph_opts["noise_format"] is not None and args.format != "gtsam":
+        raise UsageError("--noise-format is an option of the gtsam import")
     if args.format == "mrclam":
         from slamcmp.datasets.formats.mrclam import read_mrclam
 
         kw = {k: v for k, v in mrclam_opts.items() if v is not None}
-        m = read_mrclam(args.path, remove_range_bias=not keep_bias, **kw)
-        s, lines = m.scenario, _mrclam_summary(m)
+        s = read_mrclam(args.path, remove_range_bias=not keep_bias, **kw).scenario
+    elif args.format in ("g2o", "gtsam"):
+        kw = {"skip_unknown": skip}
+        for opt, key in (("pose0", "pose0_observations"), ("sigma_policy", "sigma_policy"),
+                         ("measurement", "measurement"), ("dt", "dt"),
+                         ("noise_format", "noise_format")):
+            if graph_opts[opt] is not None:
+                kw[key] = graph_opts[opt]
+        s = import_scenario(args.format, args.path, **kw)
     else:
         s = import_scenario(args.format, args.path)
     out = save_scenario(s, args.out, force=args.force)
-    for line in lines:
+    for line in import_lines(s):
         print(line)
     truth = "with ground truth" if s.poses_true is not None else "no ground truth"
     print(f"wrote {out}: {s.name} from {args.format}, {s.n_steps} steps, "

@@ -85,7 +85,8 @@ def _odometry_edge(line: Line) -> OdometryEdge:
 
 
 def _point_edge(line: Line) -> Measurement:
-    """EDGE_SE2_XY -> range/bearing with R = J P J^T (first order), sigmas sqrt(diag R)."""
+    """EDGE_SE2_XY: the point p and its covariance P = inv(information) as given, and its
+    range/bearing with R = J P J^T (first order), sigmas sqrt(diag R), for the conversion."""
     line.expect(7)
     i, l = line.int_id(0, "pose id"), line.int_id(1, "point id")
     px, py = line.nums(2, ["px", "py"])
@@ -99,7 +100,7 @@ def _point_edge(line: Line) -> Measurement:
     J = np.array([[px / r, py / r], [-py / q, px / q]])  # d(r, b) / d(px, py)
     R = J @ P @ J.T
     return Measurement(line, i, l, r, math.atan2(py, px), math.sqrt(R[0, 0]),
-                       math.sqrt(R[1, 1]), xy=(px, py))
+                       math.sqrt(R[1, 1]), xy=(px, py), cov_xy=0.5 * (P + P.T))
 
 
 def parse_g2o(path: str | Path, *, skip_unknown: bool = False) -> GraphFile:
@@ -169,8 +170,9 @@ def read_g2o(
     path: str | Path,
     *,
     skip_unknown: bool = False,
-    sigma_policy: str = "median",
-    pose0_observations: str = "drop",
+    sigma_policy: str = "per-observation",
+    pose0_observations: str = "keep",
+    measurement: str = "auto",
     name: str | None = None,
     dt: float | None = None,
 ) -> Scenario:
@@ -179,13 +181,15 @@ def read_g2o(
     A file written by :func:`write_g2o` comes back exactly (the SLAMCMP lines). A foreign file:
     pose 0 is the first pose of the EDGE_SE2 chain (its VERTEX_SE2, if any, is the prior mean;
     the other vertices, being initial estimates, are checked but not used); landmark ids are
-    the point vertex ids; no ground truth; dt nominal (1 s; g2o has no times); ``sigma_policy``
-    "median" | "max" | "constant" picks the sensor sigmas from the per-observation ones;
-    ``pose0_observations`` "drop" (counted in recipe) | "error".
+    the point vertex ids; no ground truth; dt nominal (1 s; g2o has no times); EDGE_SE2_XY
+    stays a point measurement (``measurement="range-bearing"`` converts it to first order);
+    ``sigma_policy`` "per-observation" (each keeps its covariance) | "median" | "max" |
+    "constant"; ``pose0_observations`` "keep" (step 0) | "drop" | "error". See
+    :func:`~slamcmp.datasets.formats.assembly.assemble`.
     """
     g = parse_g2o(path, skip_unknown=skip_unknown)
     return assemble(g, name=name, dt=dt, sigma_policy=sigma_policy,
-                    pose0_observations=pose0_observations)
+                    pose0_observations=pose0_observations, measurement=measurement)
 
 
 def g2o_lines(scenario: Scenario) -> list[str]:

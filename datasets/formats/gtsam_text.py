@@ -176,8 +176,8 @@ def read_gtsam_text(
     *,
     skip_unknown: bool = False,
     noise_format: str = "auto",
-    sigma_policy: str = "median",
-    pose0_observations: str = "drop",
+    sigma_policy: str = "per-observation",
+    pose0_observations: str = "keep",
     name: str | None = None,
     dt: float | None = None,
     source: str | None = None,
@@ -187,9 +187,10 @@ def read_gtsam_text(
     A file written by :func:`write_gtsam_text` comes back exactly. A foreign file: pose 0 is
     the first pose of the odometry chain (its VERTEX, if any, is the prior mean); landmark ids
     as in the file; no ground truth; dt nominal (1 s unless given); per-line sigmas become the
-    sensor's by ``sigma_policy`` ("median" | "max" | "constant"), their spread is kept in
-    ``recipe``; observations made at pose 0 are dropped (counted) or refused
-    (``pose0_observations="error"``).
+    observations keep them (``sigma_policy="per-observation"``) or share one sensor sigma
+    ("median" | "max" | "constant"), their spread is kept in ``recipe``; observations made at
+    pose 0 are kept as step 0 (``pose0_observations="drop"`` drops them, counted; "error"
+    refuses them). LANDMARK lines are read as GTSAM's load2D reads them (range-bearing).
     """
     g = parse_gtsam_text(path, skip_unknown=skip_unknown, noise_format=noise_format)
     return assemble(g, name=name, dt=dt, source=source, sigma_policy=sigma_policy,

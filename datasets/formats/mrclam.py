@@ -316,6 +316,27 @@ def _robot_number(folder: Path, robot: int | None) -> int:
                      "(data:mrclam:N in a suite)")
 
 
+def import_summary(c: dict[str, Any], f: dict[str, Any]) -> list[str]:
+    """What an MRCLAM import kept, merged, dropped and fitted (counts ``c``, fit ``f``): one
+    line each, kept in the scenario's ``recipe["import"]``."""
+    return [
+        f"kept: {c['observations']} landmark observations of {c['measurement_rows']} "
+        f"measurement rows, {c['poses']} poses",
+        f"merged: {c['merged_repeated_odometry_rows']} odometry and "
+        f"{c['merged_repeated_groundtruth_rows']} ground-truth rows with a repeated time "
+        "(the last of each kept)",
+        f"dropped: {c['dropped_robot_rows']} sightings of other robots, "
+        f"{c['dropped_unknown_barcode_rows']} unknown barcodes, "
+        f"{c['dropped_outside_span_rows']} outside the time span, "
+        f"{c['dropped_at_pose0_rows']} at pose 0",
+        f"fitted on {f['fit_poses']} poses / {f['fit_observations']} observations: range bias "
+        f"{f['range_bias_removed_m']:+.3f} m (removed), sigma_range {f['sigma_range']:.3f} m, "
+        f"sigma_bearing {f['sigma_bearing']:.4f} rad, odometry delay "
+        f"{f['odometry_delay_s']:.2f} s, {100 * f['observation_outlier_fraction_3sigma']:.1f} % "
+        "of residuals beyond 3 sigma",
+    ]
+
+
 def read_mrclam(
     path: str | os.PathLike[str] | None,
     *,
@@ -506,6 +527,7 @@ def read_mrclam(
         "closure_window_s": CLOSURE_WINDOW_S,
         **counts,
         **fit,
+        "import": import_summary(counts, fit),
     }
     if recipe["max_time"] is None:
         del recipe["max_time"]  # TOML has no null
