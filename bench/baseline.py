@@ -110,14 +110,33 @@ class Baseline:
 # --------------------------------------------------------------------------- configuration
 
 
+#: Recipe keys added after baselines were recorded, with the value that leaves every number
+#: as it was: a recipe holding one of them at that value is the recipe without it.
+LATER_RECIPE_DEFAULTS: dict[tuple[str, str], Any] = {
+    ("sensor", "model"): "range-bearing",
+    ("sensor", "sigma_x"): 0.1,
+    ("sensor", "sigma_y"): 0.1,
+    ("sensor", "corr_xy"): 0.0,
+    ("odometry", "sigma_v"): 0.0,
+    ("odometry", "sigma_omega"): 0.0,
+    ("landmarks", "seed"): None,
+}
+
+
 def _digestible(config: dict[str, Any]) -> dict[str, Any]:
     """``config`` without its descriptive texts (they do not change any number), its scenario
-    and estimator entries sorted by name (their order does not change any number either)."""
+    and estimator entries sorted by name (their order does not change any number either), and
+    without recipe keys at the value they had before they existed
+    (:data:`LATER_RECIPE_DEFAULTS`)."""
     out = copy.deepcopy(config)
     out.pop("summary", None)
     for recipe in (out.get("recipes") or {}).values():
         if isinstance(recipe, dict):
             recipe.pop("purpose", None)
+            for (table, key), default in LATER_RECIPE_DEFAULTS.items():
+                t = recipe.get(table)
+                if isinstance(t, dict) and key in t and t[key] == default:
+                    del t[key]
     for key in ("scenarios", "estimators"):
         if isinstance(out.get(key), list):
             out[key] = sorted(out[key], key=lambda e: str(e.get("name")) if isinstance(e, dict)

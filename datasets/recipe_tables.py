@@ -43,6 +43,8 @@ KIND_PARAMS: dict[str, dict[str, Any]] = {
 }
 # Landmark stress parameters every layout takes.
 STRESS_LANDMARK_PARAMS = ("ambiguous_pairs", "ambiguous_separation")
+# Landmark parameters every layout takes: the stress ones and the map's own seed.
+COMMON_LANDMARK_PARAMS = (*STRESS_LANDMARK_PARAMS, "seed")
 # Parameters of each landmark layout and their defaults (count xor density).
 LAYOUT_PARAMS: dict[str, dict[str, Any]] = {
     "uniform": {"count": 60, "density": None, "region": None, "margin": 5.0},
@@ -195,6 +197,8 @@ class LandmarkSpec:
     Stress (any layout): ambiguous_pairs landmarks (the first ones placed) get a twin at
     ambiguous_separation [m] (default 0.25) in a uniformly drawn direction, appended after
     the layout's landmarks (ids M .. M + pairs - 1): pairs closer than a few sensor sigmas.
+    seed: draw the landmarks from this seed for every trial (one fixed map, as a study over
+    the noise alone); None: a fresh map per trial.
     """
 
     layout: str = option("band", choices=tuple(LAYOUT_PARAMS))
@@ -207,6 +211,7 @@ class LandmarkSpec:
     spacing: float | None = option(None, gt=0.0)
     ambiguous_pairs: int | None = option(None, ge=0)
     ambiguous_separation: float | None = option(None, gt=0.0)
+    seed: int | None = option(None, ge=0)
 
     def __post_init__(self) -> None:
         if self.region is not None:
@@ -215,7 +220,7 @@ class LandmarkSpec:
 
     def check(self) -> None:
         check_finite(self)
-        _only_params_of(self, "layout", LAYOUT_PARAMS, STRESS_LANDMARK_PARAMS)
+        _only_params_of(self, "layout", LAYOUT_PARAMS, COMMON_LANDMARK_PARAMS)
         if self.count is not None and self.density is not None:
             raise invalid("density", self.density, "cannot be given with count (one or the other)")
         r = self.region
@@ -293,6 +298,9 @@ class OdometryOptions(OdometryNoise):
     rot_per_rad: float = option(OdometryNoise.rot_per_rad, ge=0.0)
     floor_trans: float = option(OdometryNoise.floor_trans, gt=0.0)
     floor_rot: float = option(OdometryNoise.floor_rot, gt=0.0)
+    sigma_v: float = option(OdometryNoise.sigma_v, ge=0.0, doc="noise on the speed [m/s]")
+    sigma_omega: float = option(OdometryNoise.sigma_omega, ge=0.0,
+                                doc="noise on the turn rate [rad/s]")
 
     def check(self) -> None:
         check_finite(self)

@@ -72,6 +72,9 @@ def simulate(recipe: Recipe, rng: np.random.Generator, *, seed: int | None = Non
     u_true = trajectories.increments(track, ds, recipe.steps)
     poses = geo.compose_many(track.start, u_true)
 
+    if recipe.landmarks.seed is not None:  # one map for every trial (a fixed-map study)
+        lm_rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+            int(recipe.landmarks.seed))))
     L = place_landmarks(recipe.landmarks, track, poses, lm_rng, recipe.sensor.max_range)
     stress_rng = rng.spawn(1)[0] if _stressed(recipe) else None
     if stress_rng is not None:
@@ -87,7 +90,7 @@ def simulate(recipe: Recipe, rng: np.random.Generator, *, seed: int | None = Non
                 f"exist (the layout placed {L.shape[0]} landmarks)"
             )
 
-    odometry, odometry_cov = noisy_odometry(u_true, recipe.odometry, odo_rng)
+    odometry, odometry_cov = noisy_odometry(u_true, recipe.odometry, odo_rng, recipe.dt)
     sensor = recipe.sensor.spec()
     obs = observe(poses, L, events, sensor, obs_rng)
     if stress_rng is not None:
@@ -188,14 +191,15 @@ def place_landmarks(
 
 
 def noisy_odometry(
-    u_true: FloatArray, noise: OdometryNoise, rng: np.random.Generator
+    u_true: FloatArray, noise: OdometryNoise, rng: np.random.Generator, dt: float = 1.0
 ) -> tuple[FloatArray, FloatArray]:
     """u_k = u_true_k (+) n_k with n_k ~ N(0, Q_k). Returns u (N, 3) and Q (N, 3, 3).
 
     n_k = C_k w_k with C_k C_k^T = Q_k (Cholesky) and w_k ~ N(0, I_3) drawn as one (N, 3) block.
     """
     N = u_true.shape[0]
-    Q = np.stack([noise.covariance(u_true[k]) for k in range(N)]) if N else np.zeros((0, 3, 3))
+    Q = np.stack([noise.covariance(u_true[k], dt) for k in range(N)]) if N else \
+        np.zeros((0, 3, 3))
     w = rng.standard_normal((N, 3))
     C = np.linalg.cholesky(Q) if N else Q
     n = np.einsum("kij,kj->ki", C, w)

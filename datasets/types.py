@@ -43,6 +43,19 @@ class OdometryNoise:
       s_theta = rot_per_m * d + rot_per_rad * |dtheta| + floor_rot   (radians)
 
     The floors keep Q positive definite when the robot stands still.
+
+    Noise on the velocity inputs (the odometry of Huang, Mourikis & Roumeliotis 2010): the
+    robot measures v + n_v and omega + n_omega (sigma_v [m/s], sigma_omega [rad/s]) and
+    integrates them over dt, u = [v dt, 0, omega dt] (Euler). The increment's covariance is
+    the input covariance mapped through that motion model: the measured increment is
+    [a + e_a, 0, b + e_b] with e_a ~ N(0, (sigma_v dt)^2), e_b ~ N(0, (sigma_omega dt)^2), so
+    its right perturbation n = u_true^-1 (+) u is [e_a cos b, -e_a sin b, e_b] (exactly: the
+    translation of a composition is linear in it), adding
+
+      Q_in = (sigma_v dt)^2 [c^2, -c s, 0; -c s, s^2, 0; 0, 0, 0] + diag(0, 0, (sigma_omega dt)^2)
+
+    with c, s = cos, sin of the increment's turn b. Q_in has rank 2 (no sideways slip): the
+    floors make the sum positive definite, as GTSAM needs.
     """
 
     trans_per_m: float = 0.05
@@ -51,14 +64,22 @@ class OdometryNoise:
     rot_per_rad: float = 0.05
     floor_trans: float = 1e-3
     floor_rot: float = 5e-4
+    sigma_v: float = 0.0
+    sigma_omega: float = 0.0
 
-    def covariance(self, increment: FloatArray) -> FloatArray:
-        """Q for one true increment ``[dx, dy, dtheta]`` (3x3)."""
+    def covariance(self, increment: FloatArray, dt: float = 1.0) -> FloatArray:
+        """Q for one true increment ``[dx, dy, dtheta]`` (3x3) made in ``dt`` seconds."""
         d = float(np.hypot(increment[0], increment[1]))
         st = self.trans_per_m * d + self.floor_trans
         sl = self.lat_per_m * d + self.floor_trans
         sr = self.rot_per_m * d + self.rot_per_rad * abs(float(increment[2])) + self.floor_rot
-        return np.diag([st * st, sl * sl, sr * sr])
+        Q = np.diag([st * st, sl * sl, sr * sr])
+        if self.sigma_v or self.sigma_omega:
+            c, s = np.cos(float(increment[2])), np.sin(float(increment[2]))
+            va = (self.sigma_v * dt) ** 2
+            Q[:2, :2] += va * np.array([[c * c, -c * s], [-c * s, s * s]])
+            Q[2, 2] += (self.sigma_omega * dt) ** 2
+        return Q
 
 
 @dataclass(frozen=True)

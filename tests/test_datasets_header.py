@@ -140,9 +140,12 @@ def test_valid_meta_reads_back_exactly(tmp_path, vanishing, write, read, fname):
 
 def test_foreign_sensor_limits_come_from_the_observations():
     s = g2o.read_g2o(DATA / "formats_tiny.g2o")
-    # ranges 2, 2, sqrt 2; bearings pi/2, pi, pi/4
-    assert s.sensor.max_range == 2.0 and s.sensor.min_range == math.sqrt(2.0)
+    # ranges 5 (the first pose's sighting, kept as step 0), 2, 2, sqrt 2; bearings pi/2, pi,
+    # pi/4
+    assert s.sensor.max_range == 5.0 and s.sensor.min_range == math.sqrt(2.0)
     assert s.sensor.fov == 2.0 * math.pi
+    d = g2o.read_g2o(DATA / "formats_tiny.g2o", pose0_observations="drop")
+    assert d.sensor.max_range == 2.0 and d.sensor.min_range == math.sqrt(2.0)
     t = gtsam_text.read_gtsam_text(DATA / "formats_tiny_gtsam.txt")
     # ranges 4, 5 (LANDMARK 1 8 3 4), 3, 2; largest |bearing| 3.0
     assert (t.sensor.min_range, t.sensor.max_range) == (2.0, 5.0)

@@ -88,8 +88,8 @@ BAD_RECIPES = [
     ("stepz = 3", "unknown key 'stepz'; keys: name, purpose, dt, steps, speed, trajectory, "
      "landmarks, sensor, odometry, prior, closure, landmark_events, localization, base"),
     ("[sensor]\nmax_rang = 3.0", "[sensor]: unknown option 'max_rang'; options: max_range, "
-     "min_range, fov_deg, sigma_range, sigma_bearing, detection_prob, spurious_rate, "
-     "outlier_id_rate, outlier_gross_rate"),
+     "min_range, fov_deg, sigma_range, sigma_bearing, model, sigma_x, sigma_y, corr_xy, "
+     "detection_prob, spurious_rate, outlier_id_rate, outlier_gross_rate"),
     ("[trajectory]\nfoo = 1", "[trajectory]: unknown option 'foo'; options: kind, radius, "
      "width, height, corner_radius, length, block, route, points"),
     ("[[landmark_events]]\nstep = 5\nlandmark_id = 1\nx = 1",
@@ -121,7 +121,7 @@ BAD_RECIPES = [
     ("[trajectory]\nkind = \"spiral\"", "[trajectory]: option 'kind' must be one of circle, "
      "loop, figure8, corridor, waypoints, manhattan, got 'spiral'"),
     ("base = \"nosuch\"", "option 'base' must be one of loop, circle, corridor, dense, figure8, "
-     "global, kidnap, manhattan, sparse, track, vanishing, got 'nosuch'"),
+     "global, huang2010, kidnap, manhattan, sparse, track, vanishing, got 'nosuch'"),
     # cross-field rules (in the table's check()) and rules that need the whole recipe
     ("[sensor]\nmin_range = 0.1\nsigma_range = 0.1", "[sensor]: option 'min_range' must be >= 5 "
      "sigma_range = 0.5 (so a noisy range stays > 0), got 0.1"),
@@ -280,7 +280,7 @@ def test_catalogue_names_purposes_and_sizes():
         assert p and "\n" not in p and len(p) < 160
         r = catalogue.recipe(n)
         assert r.name == n
-        assert r.steps <= 1500
+        assert r.steps <= (2500 if n == "huang2010" else 1500)  # the authors' 2500 steps
         s = catalogue.generate(n, 0)
         assert len(s.landmark_ids) <= 150
 

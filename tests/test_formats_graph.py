@@ -173,7 +173,13 @@ def test_graph_lines_alone_give_the_measurements(tmp_path, write, read, fname):
             read(p)
         b = read(p, noise_format="cov")
     else:
-        b = read(p)
+        pts = read(p)  # by default the EDGE_SE2_XY points stay points, with their covariance
+        assert pts.sensor.model == "point" and pts.observations.cov is not None
+        r, brg = s.observations.range, s.observations.bearing
+        assert np.allclose(pts.observations.z, np.column_stack([r * np.cos(brg),
+                                                                r * np.sin(brg)]),
+                           rtol=0, atol=1e-12)
+        b = read(p, measurement="range-bearing", sigma_policy="median")
     assert b.poses_true is None and b.landmarks_true is None and b.odometry_noise is None
     assert b.dt == 1.0 and b.seed is None and b.name == p.stem
     assert np.array_equal(b.prior_mean, s.prior_mean)
@@ -193,7 +199,12 @@ def test_graph_lines_alone_give_the_measurements(tmp_path, write, read, fname):
 
 
 def test_foreign_g2o_file(tmp_path):
-    s = g2o.read_g2o(DATA / "formats_tiny.g2o")
+    p = g2o.read_g2o(DATA / "formats_tiny.g2o")  # the defaults: every row, points, own noise
+    assert list(p.observations.step) == [0, 2, 2, 3] and p.sensor.model == "point"
+    assert p.observations.z[0].tolist() == [3.0, 4.0]
+    assert np.allclose(p.observations.cov[0], np.eye(2) / 25.0)
+    s = g2o.read_g2o(DATA / "formats_tiny.g2o", measurement="range-bearing",
+                     pose0_observations="drop", sigma_policy="median")
     assert s.n_steps == 3 and np.array_equal(s.prior_mean, [1.0, 2.0, 0.5])
     assert np.array_equal(s.odometry, [[1.0, 0.0, 0.1], [1.0, 0.5, -0.2], [1.0, 0.0, 0.0]])
     assert np.allclose(s.odometry_cov[1],
@@ -207,12 +218,14 @@ def test_foreign_g2o_file(tmp_path):
     assert s.sensor.sigma_range == pytest.approx(0.2)
     assert s.sensor.sigma_bearing == pytest.approx(0.2 / math.sqrt(2.0))
     assert s.recipe["dropped_pose0_observations"] == 1  # EDGE_SE2_XY from the first pose
-    m = g2o.read_g2o(DATA / "formats_tiny.g2o", sigma_policy="max")
+    m = g2o.read_g2o(DATA / "formats_tiny.g2o", sigma_policy="max", measurement="range-bearing",
+                     pose0_observations="drop")
     assert (m.sensor.sigma_range, m.sensor.sigma_bearing) == pytest.approx((0.2, 0.25))
     with pytest.raises(InputError, match=r"formats_tiny.g2o line 10 .*first pose"):
         g2o.read_g2o(DATA / "formats_tiny.g2o", pose0_observations="error")
     with pytest.raises(InputError, match="sigma_range varies"):
-        g2o.read_g2o(DATA / "formats_tiny.g2o", sigma_policy="constant")
+        g2o.read_g2o(DATA / "formats_tiny.g2o", sigma_policy="constant",
+                     measurement="range-bearing", pose0_observations="drop")
 
 
 def test_foreign_gtsam_file_with_load2d_semantics():
