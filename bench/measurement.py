@@ -101,27 +101,36 @@ class MeasurementModel:
         """h(x, l) (2,)."""
         if self.name == "range-bearing":
             return geo.range_bearing(pose, l)
-        return self.predict(pose, l)[0][0]
+        c, s, dx, dy = _frame_and_offset(pose, l)
+        return np.array([c * dx + s * dy, -s * dx + c * dy])
 
     def jacobians1(self, pose: ArrayLike, l: ArrayLike) -> tuple[Array, Array]:
         """(H_x (2x3), H_l (2x2)) at (x, l)."""
         if self.name == "range-bearing":
             return geo.range_bearing_jacobians(pose, l)
-        _, Hx, Hl = self.predict(pose, l)
-        return Hx[0], Hl[0]
+        c, s, dx, dy = _frame_and_offset(pose, l)
+        hx, hy = c * dx + s * dy, -s * dx + c * dy
+        return (np.array([[-c, -s, hy], [s, -c, -hx]]),  # [-C^T, -J h]
+                np.array([[c, s], [-s, c]]))  # C^T
 
     def invert1(self, pose: ArrayLike, z: ArrayLike) -> Array:
         """g(x, z) (2,)."""
         if self.name == "range-bearing":
             return geo.landmark_from_range_bearing(pose, z)
-        return self.invert(pose, z)[0][0]
+        x, y, t = float(pose[0]), float(pose[1]), float(pose[2])  # type: ignore[index]
+        c, s = math.cos(t), math.sin(t)
+        zx, zy = float(z[0]), float(z[1])  # type: ignore[index]
+        return np.array([x + c * zx - s * zy, y + s * zx + c * zy])
 
     def inverse_jacobians1(self, pose: ArrayLike, z: ArrayLike) -> tuple[Array, Array]:
         """(G_x (2x3), G_z (2x2)) of g at (x, z)."""
         if self.name == "range-bearing":
             return geo.landmark_from_range_bearing_jacobians(pose, z)
-        _, Gx, Gz = self.invert(pose, z)
-        return Gx[0], Gz[0]
+        c, s = math.cos(float(pose[2])), math.sin(float(pose[2]))  # type: ignore[index]
+        zx, zy = float(z[0]), float(z[1])  # type: ignore[index]
+        wx, wy = c * zx - s * zy, s * zx + c * zy  # C z
+        return (np.array([[1.0, 0.0, -wy], [0.0, 1.0, wx]]),  # [I, J C z]
+                np.array([[c, -s], [s, c]]))  # C
 
     def in_view(self, Z: ArrayLike) -> Array:
         """(m,) range [m] and (m,) bearing [rad] of measurements Z: what sensor limits test."""
@@ -129,6 +138,13 @@ class MeasurementModel:
         if self.name == "range-bearing":
             return Z.T.copy()
         return np.vstack([np.hypot(Z[:, 0], Z[:, 1]), np.arctan2(Z[:, 1], Z[:, 0])])
+
+
+def _frame_and_offset(pose: ArrayLike, l: ArrayLike) -> tuple[float, float, float, float]:
+    """cos theta, sin theta and l - p of one pose and landmark, as floats."""
+    t = float(pose[2])  # type: ignore[index]
+    return (math.cos(t), math.sin(t), float(l[0]) - float(pose[0]),  # type: ignore[index]
+            float(l[1]) - float(pose[1]))  # type: ignore[index]
 
 
 RANGE_BEARING = MeasurementModel("range-bearing", (False, True), ("range [m]", "bearing [rad]"))

@@ -2,8 +2,9 @@
 
 On the loop scenario at 500, 2000 and 5000 steps it prints, per size: the per-step median and
 p95 of ``step()`` for iSAM2 with and without the online covariance query and for the fixed-lag
-smoother, the batch LM solve time (``finish()`` without marginals, and with them), and the peak
-memory of each run: the peak resident set size of a fresh process running only that estimator
+smoother, the batch LM solve time (``finish()`` without marginals, and with them), iSAM2 and
+batch on the same loop with the point model (its factor is a Python ``CustomFactor``), the cost
+of one landmark factor's linearize / error of either model, and the peak memory of each run: the peak resident set size of a fresh process running only that estimator
 (``resource.getrusage``) minus its RSS just before ``reset`` (so GTSAM's C++ heap is counted).
 
 The scenario is the catalogue's loop: ``slamcmp.datasets.catalogue.generate("loop", seed,
@@ -23,18 +24,56 @@ from slamcmp.datasets.types import Scenario
 DEFAULT_SIZES = (500, 2000, 5000)
 
 
-def scenario(steps: int, seed: int = 1) -> tuple[Scenario, str]:
-    """The catalogue's loop scenario at ``steps`` steps and where it came from."""
-    return catalogue.generate("loop", seed, overrides={"steps": steps}), "catalogue loop"
+#: The loop with the point model (the landmark's position in the robot frame, 0.05 m).
+POINT_MODEL = {"sensor.model": "point", "sensor.sigma_x": 0.05, "sensor.sigma_y": 0.05}
+
+
+def scenario(steps: int, seed: int = 1, overrides: dict[str, Any] | None = None
+             ) -> tuple[Scenario, str]:
+    """The catalogue's loop scenario at ``steps`` steps (with ``overrides``) and where it came
+    from."""
+    ov = {"steps": steps, **(overrides or {})}
+    src = "catalogue loop" + (" (point model)" if overrides else "")
+    return catalogue.generate("loop", seed, overrides=ov), src
 
 
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "isam2": ("isam2", {"compute_covariance": True}),
     "isam2-nocov": ("isam2", {"compute_covariance": False}),
+    "isam2-point": ("isam2", {"compute_covariance": False}),
     "fixed-lag": ("fixed-lag", {}),
     "batch": ("batch", {"compute_covariance": False}),
+    "batch-point": ("batch", {"compute_covariance": False}),
     "batch+marg": ("batch", {"compute_covariance": True}),
 }
+#: Variants run on the loop with the point model (its factor is a Python CustomFactor).
+POINT_VARIANTS = ("isam2-point", "batch-point")
+
+
+def factor_costs(repeat: int = 2000) -> dict[str, float]:
+    """Microseconds per linearize() and per error() of one landmark factor: GTSAM's
+    BearingRangeFactor2D (C++) and the point model's CustomFactor (a Python callback)."""
+    import gtsam
+    from gtsam.symbol_shorthand import L, X
+
+    from slamcmp.estimators.gtsam_graph import point_factor
+
+    v = gtsam.Values()
+    v.insert(X(0), gtsam.Pose2(0.1, 0.2, 0.3))
+    v.insert(L(1), gtsam.Point2(1.5, 2.0))
+    noise = gtsam.noiseModel.Isotropic.Sigma(2, 0.1)
+    factors = {"bearing-range": gtsam.BearingRangeFactor2D(X(0), L(1), gtsam.Rot2(0.3), 2.0,
+                                                          noise),
+               "point (CustomFactor)": point_factor(0, 1, np.array([1.0, 2.0]), noise)}
+    out = {}
+    for name, f in factors.items():
+        for what in ("linearize", "error"):
+            call = getattr(f, what)
+            t0 = time.perf_counter()
+            for _ in range(repeat):
+                call(v)
+            out[f"{name} {what} us"] = 1e6 * (time.perf_counter() - t0) / repeat
+    return out
 
 
 def measure(variant: str, steps: int, seed: int = 1) -> dict[str, float]:
@@ -51,7 +90,7 @@ def measure(variant: str, steps: int, seed: int = 1) -> dict[str, float]:
     from slamcmp.estimators import registry
     from slamcmp.estimators.base import estimator_rng
 
-    sc, src = scenario(steps, seed)
+    sc, src = scenario(steps, seed, POINT_MODEL if variant in POINT_VARIANTS else None)
     kind, options = VARIANTS[variant]
     est = registry.make(kind, options)
     rss0 = psutil.Process().memory_info().rss
@@ -116,6 +155,8 @@ def report(sizes: list[int] | None = None, repeat: int = 0) -> str:
                     f"{r['peak_rss_growth_mb']:>11.1f} {r['chi2_per_dof']:>8.3f}"
                 )
     total = time.perf_counter() - t_start
+    costs = factor_costs()
+    lines.append("# one landmark factor: " + ", ".join(f"{k} {v:.1f}" for k, v in costs.items()))
     notes = [
         f"scenario: {src}; seed 1; runs per size and estimator: {n_rep}; wall {total:.0f} s",
         "step = est.step(): iSAM2 / fixed-lag update + online estimate (+ marginal unless "
@@ -124,5 +165,7 @@ def report(sizes: list[int] | None = None, repeat: int = 0) -> str:
         "isam2 / fixed-lag: final updates + every marginal",
         "peak RSS = getrusage peak RSS of the run's own process minus its RSS before reset() "
         "(C++ heap included)",
+        "isam2-point / batch-point: the same loop with the point model (landmark position in "
+        "the robot frame, sigma 0.05 m), whose factor is a Python CustomFactor",
     ]
     return "\n".join([head, *lines, *notes])

@@ -31,6 +31,7 @@ def consistency_study(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str
     for e in sc.estimators:
         for j, ph in enumerate(PHASES):
             xp, xh = data.cross_seed(sc, e, ph, "pose"), data.cross_seed(sc, e, ph, "head")
+            xq = data.cross_seed(sc, e, ph, "pos")
             cp = data.anees_curve(sc, e, ph, "pose")
             if xp is None or cp is None:
                 continue
@@ -52,6 +53,9 @@ def consistency_study(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str
                 "anees_pose": fmt(xp.mean), "band_pose": _band(xp),
                 "inside_pose": pct(xp.frac_inside),
                 "leaves_pose": fmt_step(xp.first_above_step),
+                "anees_pos": fmt(xq.mean) if xq else DASH,
+                "inside_pos": pct(xq.frac_inside) if xq else DASH,
+                "inside_pose_value": xp.frac_inside,
                 "anees_head": fmt(xh.mean) if xh else DASH,
                 "band_head": _band(xh) if xh else DASH,
                 "inside_head": pct(xh.frac_inside) if xh else DASH,
@@ -81,9 +85,37 @@ def consistency_study(data: RunData, sink: FigureSink, sc: Scenario) -> dict[str
                   f"Average NEES over {len(sc.seeds)} seeds of the pose (top) and heading "
                   f"(bottom), online and final, with the {cov} chi-square bounds; dotted "
                   "vertical lines: the step from which an estimator stays above the band.")
+    sentences = ranking_sentences(rows, cov) + sentences
     sentences += ordering_sentences(rows, data.kinds, huang=huang_study(data.manifest))
     return {"figure": f, "rows": rows, "sentences": sentences, "n_seeds": len(sc.seeds),
             "coverage": cov}
+
+
+#: The share of steps inside the band from which a study calls an estimator consistent.
+INSIDE_SHARE = 0.9
+
+
+def ranking_sentences(rows: list[dict[str, Any]], cov: str) -> list[str]:
+    """Per phase: every estimator ranked by the share of steps its pose ANEES is inside the
+    band (then by its distance to 3), and which of them stay inside on at least
+    :data:`INSIDE_SHARE` of the steps."""
+    out = []
+    for ph in PHASES:
+        rs = [r for r in rows if r["phase"] == ph and math.isfinite(r["inside_pose_value"])]
+        if not rs:
+            continue
+        rs.sort(key=lambda r: (-r["inside_pose_value"],
+                               abs(math.log(max(r["anees_pose_value"], 1e-300) / 3.0))
+                               if math.isfinite(r["anees_pose_value"]) else math.inf,
+                               r["estimator"]))
+        ranked = ", ".join(f"{r['estimator']} {pct(r['inside_pose_value'])}" for r in rs)
+        good = [r["estimator"] for r in rs if r["inside_pose_value"] >= INSIDE_SHARE]
+        verdict = (f"{', '.join(good)} stay{'s' if len(good) == 1 else ''} inside the {cov} "
+                   f"band on at least {pct(INSIDE_SHARE)} of steps" if good else
+                   f"no estimator stays inside the {cov} band on {pct(INSIDE_SHARE)} of steps")
+        out.append(f"{ph}: ranked by the share of steps with the pose ANEES inside the band: "
+                   f"{ranked}; {verdict}.")
+    return out
 
 
 def _band(x: CrossSeed) -> str:
