@@ -11,6 +11,7 @@ the same way)::
     name = "loop"               # label used in trial ids, tables and figures
     source = "loop"             # catalogue name, or a recipe .toml (relative to the suite file)
     overrides = { steps = 600 } # optional recipe overrides, dotted keys
+    # seeds = 20                # optional: this scenario's own number of seeds
 
     [[scenario]]                # recorded data: data:mrclam, data:victoria, or a path
     name = "mine"               # (relative to the suite file): a dataset folder ("./mine",
@@ -50,7 +51,7 @@ from slamcmp import InputError, UsageError, validate
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]*$")
 _SUITE_KEYS = {"summary", "root_seed", "seeds", "scenario", "sweep", "estimator", "metrics", "name"}
-_SCENARIO_KEYS = {"name", "source", "overrides"}
+_SCENARIO_KEYS = {"name", "source", "overrides", "seeds"}
 _SWEEP_KEYS = {"name", "source", "param", "values", "overrides"}
 _ESTIMATOR_KEYS = {"name", "kind", "options", "module"}
 
@@ -58,7 +59,8 @@ _ESTIMATOR_KEYS = {"name", "kind", "options", "module"}
 @dataclass(frozen=True)
 class ScenarioEntry:
     """name: label; source: catalogue name or recipe path; overrides: dotted recipe keys;
-    sweep_param / sweep_value: set when the entry comes from a [[sweep]]."""
+    sweep_param / sweep_value: set when the entry comes from a [[sweep]]; seeds: this
+    scenario's Monte Carlo runs when it has its own (None: the suite's)."""
 
     name: str
     source: str
@@ -66,6 +68,7 @@ class ScenarioEntry:
     sweep_name: str | None = None
     sweep_param: str | None = None
     sweep_value: float | None = None
+    seeds: int | None = None
 
 
 @dataclass(frozen=True)
@@ -103,10 +106,18 @@ class Suite:
             "summary": self.summary,
             "root_seed": self.root_seed,
             "seeds": self.seeds,
-            "scenarios": [dataclasses.asdict(s) for s in self.scenarios],
+            "scenarios": [_scenario_dict(s) for s in self.scenarios],
             "estimators": [e.to_dict() for e in self.estimators],
             "metrics": dict(self.metrics),
         }
+
+
+def _scenario_dict(s: ScenarioEntry) -> dict[str, Any]:
+    """A scenario entry as the manifest records it (``seeds`` only when it has its own)."""
+    d = dataclasses.asdict(s)
+    if d.get("seeds") is None:
+        d.pop("seeds", None)
+    return d
 
 
 def _suite_dir() -> Any:
@@ -203,8 +214,10 @@ def parse_suite(text: str, *, name: str, where: str, base: Path | None) -> Suite
         overrides = s.get("overrides", {})
         if not isinstance(overrides, dict):
             raise InputError(f"{w}: overrides must be a table, got {overrides!r}")
+        own = _int(s["seeds"], f"{w}: seeds", 1) if "seeds" in s else None
         scenarios.append(
-            ScenarioEntry(label, source_of(s.get("source", label), w), _flatten(overrides))
+            ScenarioEntry(label, source_of(s.get("source", label), w), _flatten(overrides),
+                          seeds=own)
         )
     for i, s in enumerate(_tables(d, "sweep", where)):
         w = f"{where}: sweep[{i}]"
@@ -323,9 +336,12 @@ def select(
     estimators: list[str] | None = None,
     seeds: int | None = None,
 ) -> Suite:
-    """The suite restricted to some scenarios / estimators, or with another seed count."""
+    """The suite restricted to some scenarios / estimators, or with another seed count (for
+    every scenario, its own count included)."""
     sc = _select_named(suite.name, "scenario", suite.scenarios, scenarios, sort_names=True)
     es = _select_named(suite.name, "estimator", suite.estimators, estimators, sort_names=False)
+    if seeds:
+        sc = tuple(dataclasses.replace(s, seeds=None) for s in sc)
     return dataclasses.replace(suite, scenarios=sc, estimators=es, seeds=seeds or suite.seeds)
 
 

@@ -63,7 +63,7 @@ def plan_trials(suite: Suite) -> list[dict[str, Any]]:
     """Every trial of the suite as plain data, in a fixed order (scenario, seed, estimator)."""
     trials = []
     for sc in suite.scenarios:
-        for seed in range(suite.seeds):
+        for seed in range(sc.seeds or suite.seeds):
             for est in suite.estimators:
                 trials.append(
                     {
