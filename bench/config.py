@@ -12,6 +12,7 @@ the same way)::
     source = "loop"             # catalogue name, or a recipe .toml (relative to the suite file)
     overrides = { steps = 600 } # optional recipe overrides, dotted keys
     # seeds = 20                # optional: this scenario's own number of seeds
+    # estimators = ["ekf"]      # optional: only these of the suite's estimators run on it
 
     [[scenario]]                # recorded data: data:mrclam, data:victoria, or a path
     name = "mine"               # (relative to the suite file): a dataset folder ("./mine",
@@ -51,7 +52,7 @@ from slamcmp import InputError, UsageError, validate
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]*$")
 _SUITE_KEYS = {"summary", "root_seed", "seeds", "scenario", "sweep", "estimator", "metrics", "name"}
-_SCENARIO_KEYS = {"name", "source", "overrides", "seeds"}
+_SCENARIO_KEYS = {"name", "source", "overrides", "seeds", "estimators"}
 _SWEEP_KEYS = {"name", "source", "param", "values", "overrides"}
 _ESTIMATOR_KEYS = {"name", "kind", "options", "module"}
 
@@ -60,7 +61,8 @@ _ESTIMATOR_KEYS = {"name", "kind", "options", "module"}
 class ScenarioEntry:
     """name: label; source: catalogue name or recipe path; overrides: dotted recipe keys;
     sweep_param / sweep_value: set when the entry comes from a [[sweep]]; seeds: this
-    scenario's Monte Carlo runs when it has its own (None: the suite's)."""
+    scenario's Monte Carlo runs when it has its own (None: the suite's); estimators: the labels
+    of the suite's estimators that run on it when not all do (None: every one)."""
 
     name: str
     source: str
@@ -69,6 +71,7 @@ class ScenarioEntry:
     sweep_param: str | None = None
     sweep_value: float | None = None
     seeds: int | None = None
+    estimators: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -115,8 +118,11 @@ class Suite:
 def _scenario_dict(s: ScenarioEntry) -> dict[str, Any]:
     """A scenario entry as the manifest records it (``seeds`` only when it has its own)."""
     d = dataclasses.asdict(s)
-    if d.get("seeds") is None:
-        d.pop("seeds", None)
+    for key in ("seeds", "estimators"):
+        if d.get(key) is None:
+            d.pop(key, None)
+        elif key == "estimators":
+            d[key] = list(d[key])
     return d
 
 
@@ -215,9 +221,14 @@ def parse_suite(text: str, *, name: str, where: str, base: Path | None) -> Suite
         if not isinstance(overrides, dict):
             raise InputError(f"{w}: overrides must be a table, got {overrides!r}")
         own = _int(s["seeds"], f"{w}: seeds", 1) if "seeds" in s else None
+        only = s.get("estimators")
+        if only is not None and (not isinstance(only, list) or not only
+                                 or not all(isinstance(x, str) for x in only)):
+            raise InputError(f"{w}: estimators must be a list of estimator labels, got "
+                             f"{only!r}")
         scenarios.append(
             ScenarioEntry(label, source_of(s.get("source", label), w), _flatten(overrides),
-                          seeds=own)
+                          seeds=own, estimators=None if only is None else tuple(only))
         )
     for i, s in enumerate(_tables(d, "sweep", where)):
         w = f"{where}: sweep[{i}]"
@@ -276,6 +287,11 @@ def parse_suite(text: str, *, name: str, where: str, base: Path | None) -> Suite
     labels = [e.name for e in estimators]
     if len(set(labels)) != len(labels):
         raise InputError(f"{where}: duplicate estimator name")
+    for i, sc in enumerate(scenarios):
+        unknown = [x for x in sc.estimators or () if x not in labels]
+        if unknown:
+            raise InputError(f"{where}: scenario {sc.name!r}: estimators: {unknown[0]!r} is not "
+                             f"an [[estimator]] of the suite ({', '.join(labels)})")
     metrics = d.get("metrics", {})
     if not isinstance(metrics, dict):
         raise InputError(f"{where}: [metrics] must be a table")

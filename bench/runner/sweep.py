@@ -65,6 +65,8 @@ def plan_trials(suite: Suite) -> list[dict[str, Any]]:
     for sc in suite.scenarios:
         for seed in range(sc.seeds or suite.seeds):
             for est in suite.estimators:
+                if sc.estimators is not None and est.name not in sc.estimators:
+                    continue
                 trials.append(
                     {
                         "id": store.trial_id(sc.name, est.name, seed),
