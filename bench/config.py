@@ -287,7 +287,7 @@ def parse_suite(text: str, *, name: str, where: str, base: Path | None) -> Suite
     labels = [e.name for e in estimators]
     if len(set(labels)) != len(labels):
         raise InputError(f"{where}: duplicate estimator name")
-    for i, sc in enumerate(scenarios):
+    for sc in scenarios:
         unknown = [x for x in sc.estimators or () if x not in labels]
         if unknown:
             raise InputError(f"{where}: scenario {sc.name!r}: estimators: {unknown[0]!r} is not "

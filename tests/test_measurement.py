@@ -24,25 +24,27 @@ def _fd(f, x, eps=1e-6):
     return np.column_stack(cols)
 
 
+@pytest.mark.parametrize("case", range(len(CASES)))
 @pytest.mark.parametrize("m", MODELS, ids=lambda m: m.name)
-def test_measurement_jacobians_match_finite_differences(m):
-    for pose, lm in CASES:
-        Hx, Hl = m.jacobians1(pose, lm)
-        wrap = (lambda v: m.residual(v, m.h1(pose, lm)))  # bearing differences wrapped
-        assert np.allclose(Hx, _fd(lambda p: wrap(m.h1(p, lm)), pose), atol=1e-7)
-        assert np.allclose(Hl, _fd(lambda q: wrap(m.h1(pose, q)), lm), atol=1e-7)
+def test_measurement_jacobians_match_finite_differences(m, case):
+    pose, lm = CASES[case]
+    Hx, Hl = m.jacobians1(pose, lm)
+    z0 = m.h1(pose, lm)
+    assert np.allclose(Hx, _fd(lambda p: m.residual(m.h1(p, lm), z0), pose), atol=1e-7)
+    assert np.allclose(Hl, _fd(lambda q: m.residual(m.h1(pose, q), z0), lm), atol=1e-7)
 
 
+@pytest.mark.parametrize("case", range(len(CASES)))
 @pytest.mark.parametrize("m", MODELS, ids=lambda m: m.name)
-def test_inverse_and_its_jacobians(m):
-    for pose, lm in CASES:
-        z = m.h1(pose, lm)
-        assert np.allclose(m.invert1(pose, z), lm, atol=1e-12)
-        Gx, Gz = m.inverse_jacobians1(pose, z)
-        assert np.allclose(Gx, _fd(lambda p: m.invert1(p, z), pose), atol=1e-7)
-        assert np.allclose(Gz, _fd(lambda v: m.invert1(pose, v), z), atol=1e-7)
-        # G_z is the inverse of H_l at the same point
-        assert np.allclose(Gz @ m.jacobians1(pose, lm)[1], np.eye(2), atol=1e-10)
+def test_inverse_and_its_jacobians(m, case):
+    pose, lm = CASES[case]
+    z = m.h1(pose, lm)
+    assert np.allclose(m.invert1(pose, z), lm, atol=1e-12)
+    Gx, Gz = m.inverse_jacobians1(pose, z)
+    assert np.allclose(Gx, _fd(lambda p: m.invert1(p, z), pose), atol=1e-7)
+    assert np.allclose(Gz, _fd(lambda v: m.invert1(pose, v), z), atol=1e-7)
+    # G_z is the inverse of H_l at the same point
+    assert np.allclose(Gz @ m.jacobians1(pose, lm)[1], np.eye(2), atol=1e-10)
 
 
 @pytest.mark.parametrize("m", MODELS, ids=lambda m: m.name)
