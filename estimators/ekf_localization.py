@@ -13,6 +13,10 @@ from Python, :meth:`EKFLocalization.set_map`.
                   landmark by d^2 ("nn"), or the id when given and nn for id -1 ("auto")
 5. estimation     K = P H^T S^-1, x += K v, P = (I - K H) P (I - K H)^T + K R K^T (Joseph),
                   per observation ("sequential") or stacked ("stacked")
+
+:meth:`EKFLocalization.step_parts` is :meth:`~EKFLocalization.step` with the five parts
+recorded (:class:`LocStepParts`, what the lecture's figure draws: ``slamcmp lecture
+ekf-localization``).
 """
 
 from __future__ import annotations
@@ -43,6 +47,37 @@ class EKFLocConfig:
 
     def __post_init__(self) -> None:
         enforce(self)
+
+
+@dataclass(frozen=True)
+class LocStepParts:
+    """The five parts of one step k, as :meth:`EKFLocalization.step_parts` recorded them.
+
+    prior_pose (3,) / prior_cov (3, 3): x_{k-1}, P_{k-1} before the step; pred_pose /
+    pred_cov: after step 1 (prediction); z (m, 2) [m, rad] with ids (m,): step 2 (the
+    observations and the ids the data gave); map_ids (M,) and zhat (M, 2) [m, rad]: step 3,
+    h(x', m_j) of every map landmark at the predicted pose; pairs (p, 2) (observation index,
+    map index), S (p, 2, 2), d2 (p,) and accepted (p,) bool: step 4, each candidate pairing
+    with its innovation covariance and Mahalanobis distance against ``gate`` (chi2, 2 dof);
+    post_pose / post_cov: step 5 (estimation). Poses and covariances in the world frame.
+    """
+
+    k: int
+    prior_pose: FloatArray
+    prior_cov: FloatArray
+    pred_pose: FloatArray
+    pred_cov: FloatArray
+    z: FloatArray
+    ids: np.ndarray
+    map_ids: np.ndarray
+    zhat: FloatArray
+    pairs: np.ndarray
+    S: FloatArray
+    d2: FloatArray
+    accepted: np.ndarray
+    gate: float
+    post_pose: FloatArray
+    post_cov: FloatArray
 
 
 @register(
@@ -94,8 +129,29 @@ class EKFLocalization:
         self._counters = dict.fromkeys(("updates", "gated", "spurious_ignored", "unmatched"), 0)
 
     def step(self, step: Step) -> StepEstimate:
+        return self._step(step, None)
+
+    def step_parts(self, step: Step) -> tuple[StepEstimate, LocStepParts]:
+        """:meth:`step`, with its five parts recorded (:class:`LocStepParts`)."""
+        rec: dict = {"prior_pose": self._x.copy(), "prior_cov": self._P.copy()}
+        se = self._step(step, rec)
+        return se, LocStepParts(
+            k=int(step.k), z=step.z, ids=np.asarray(step.landmark_id, dtype=np.int64),
+            map_ids=self._map_ids.copy(), gate=self._gate,
+            pairs=np.array(rec["pairs"], dtype=np.int64).reshape(-1, 2),
+            S=np.array(rec["S"]).reshape(-1, 2, 2), d2=np.array(rec["d2"], dtype=np.float64),
+            accepted=np.array(rec["accepted"], dtype=bool),
+            post_pose=self._x.copy(), post_cov=self._P.copy(),
+            **{k: rec[k] for k in ("prior_pose", "prior_cov", "pred_pose", "pred_cov", "zhat")})
+
+    def _step(self, step: Step, rec: dict | None) -> StepEstimate:
+        """One step; ``rec``, when given, receives what each of the five parts computed."""
         self._k = k = int(step.k)
         self._predict(step.odometry, step.odometry_cov)
+        if rec is not None:
+            rec.update(pred_pose=self._x.copy(), pred_cov=self._P.copy(), pairs=[], S=[],
+                       d2=[], accepted=[],
+                       zhat=np.array([geo.range_bearing(self._x, m) for m in self._map]))
         z = step.z
         assoc = np.full(z.shape[0], -1, dtype=np.int64)
         pairs = self._match(z, np.asarray(step.landmark_id, dtype=np.int64))
@@ -105,6 +161,10 @@ class EKFLocalization:
             H, v = self._measurement(j, z[i])
             S = H @ self._P @ H.T + self._R
             d2 = float(v @ np.linalg.solve(S, v))
+            if rec is not None:
+                for key, val in (("pairs", (i, j)), ("S", S), ("d2", d2),
+                                 ("accepted", d2 <= self._gate)):
+                    rec[key].append(val)
             if d2 > self._gate:
                 n_gated += 1
                 continue
