@@ -81,6 +81,17 @@ from slamcmp.validate import enforce, invalid, option
 _UPDATES = ("sequential", "stacked")
 
 
+def credibility(n_seen: np.ndarray | int, n_missed: np.ndarray | int, learn_rate: float,
+                forget_rate: float) -> np.ndarray:
+    """The lecture's feature credibility c = 1 - exp(-(n_s/a - n_u/b)): n_s the times a
+    landmark was matched, n_u the times it was predicted in view and not matched, a =
+    learn_rate, b = forget_rate (map management removes a landmark whose c falls below
+    ``credibility_min``)."""
+    n_s = np.asarray(n_seen, dtype=np.float64)
+    n_u = np.asarray(n_missed, dtype=np.float64)
+    return 1.0 - np.exp(-(n_s / learn_rate - n_u / forget_rate))
+
+
 @dataclass(frozen=True)
 class EKFConfig:
     """Options of the EKF-SLAM family (every field has a default).
@@ -295,6 +306,13 @@ class EKFSLAM:
         """Copies of the state mean (n,), the full symmetric covariance (n, n), the labels."""
         n = self._n
         return self._x[:n].copy(), symmetric_from_lower(self._P[:n, :n]), list(self._labels)
+
+    def sighting_counts(self) -> tuple[IntArray, IntArray, IntArray]:
+        """Labels (m,) of the mapped landmarks with n_s (m,), the times each was matched (its
+        first sighting included), and n_u (m,), the times it was predicted in view and not
+        matched: the counts of :func:`credibility` (n_u stays 0 without map_management)."""
+        return (np.array(self._labels, dtype=np.int64), np.array(self._n_seen, dtype=np.int64),
+                np.array(self._n_missed, dtype=np.int64))
 
     def set_state(self, x: FloatArray, P: FloatArray, labels: list[int]) -> None:
         """Replace the state (tests, benchmarks). Call after :meth:`reset`. Inputs are copied."""
@@ -595,7 +613,7 @@ class EKFSLAM:
         n_s = np.array(self._n_seen) + matched
         n_u = np.array(self._n_missed) + missed
         self._n_seen, self._n_missed = n_s.tolist(), n_u.tolist()
-        c = 1.0 - np.exp(-(n_s / cfg.learn_rate - n_u / cfg.forget_rate))  # credibility
+        c = credibility(n_s, n_u, cfg.learn_rate, cfg.forget_rate)
         drop = np.flatnonzero(c < cfg.credibility_min).tolist()
         if drop:
             self._remove(drop)
