@@ -291,6 +291,12 @@ class MCLocalization:
         self._poses, self._covs, self.hypotheses = [pose], [cov], [nh]
         self.n_particles = [self.x.shape[0]]
 
+    @property
+    def injected(self) -> np.ndarray:
+        """(N,) bool: the particles injected at the last resampling (augmented MCL): a
+        proposal, weighed only at the next step and left out of the estimate (a copy)."""
+        return self._injected.copy()
+
     def _uniform(self, n: int, box) -> FloatArray:
         u = self.rng.random((n, 3))
         return np.column_stack([box[0] + (box[1] - box[0]) * u[:, 0],
