@@ -25,6 +25,7 @@ examples:
   slamcmp dataset generate loop --seed 1 --out d1
   slamcmp dataset plot d1 --out d1.png
   slamcmp list scenarios
+  slamcmp lecture --out lecture        the lecture's figures with their numbers, index.html
 
 exit codes: 0 ok, 1 regression or failure, 2 usage error, 3 unreadable input
 """
@@ -292,6 +293,56 @@ def _cmd_perf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_lecture(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "lecture",
+        help="the lecture companion: each idea of the lecture as a figure with its numbers",
+        description="Compute each idea of the lecture sequence (the Kalman filter as fusion, "
+        "fusion over time, 1-D motion, the five steps of EKF localization, EKF-SLAM, feature "
+        "credibility, grid and Monte Carlo localization) with the estimators the benchmark "
+        "runs, write its figure into DIR with an index.html linking them, and print the "
+        "numbers each figure shows. docs/lecture.md explains them.",
+    )
+    p.add_argument("topic", nargs="*", metavar="TOPIC",
+                   help="the topics to write, in any order (default: every one; the names: "
+                   "slamcmp lecture --list)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="folder for the PNGs and index.html")
+    p.add_argument("--list", action="store_true", help="list the topics in the lecture's order")
+    p.add_argument("--jobs", type=int, default=None, metavar="J",
+                   help="processes that encode the PNGs (default: one per CPU; 1: this "
+                        "process only); the bytes do not depend on it")
+    p.set_defaults(func=_cmd_lecture)
+
+
+def _cmd_lecture(args: argparse.Namespace) -> int:
+    import time
+
+    from slamcmp.reports import lecture
+
+    if args.list:
+        width = max(len(t.name) for t in lecture.TOPICS)
+        for t in lecture.TOPICS:
+            print(f"{t.name:<{width}}  {t.summary}")
+        return 0
+    for name in args.topic:
+        lecture.get_topic(name)  # an unknown topic: one line, before any work
+    if args.out is None:
+        raise UsageError("lecture: give --out DIR (or --list)")
+    if args.jobs is not None and args.jobs < 0:
+        raise UsageError(f"--jobs must be at least 0, got {args.jobs}")
+
+    def echo(r: lecture.Rendered) -> None:
+        print(f"{r.topic.name}: {r.path} ({r.seconds:.1f} s)")
+        for n in r.numbers:
+            print(f"  {n.text()}")
+
+    t0 = time.perf_counter()
+    done = lecture.write_lecture(args.out, args.topic, jobs=args.jobs, echo=echo)
+    print(f"wrote {len(done)} figures and {args.out / 'index.html'} in "
+          f"{time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="slamcmp",
@@ -301,7 +352,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"slamcmp {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for add in (_add_run, _add_check, _add_report, _add_list, _add_dataset, _add_export, _add_perf):
+    for add in (_add_run, _add_check, _add_report, _add_list, _add_dataset, _add_export, _add_perf,
+                _add_lecture):
         add(sub)
     return parser
 
