@@ -89,8 +89,8 @@ def plot_pose_ellipse_on_axes(ax: Axes, pose: np.ndarray, cov: np.ndarray, colou
 def plot_matrix_on_axes(ax: Axes, P: np.ndarray, norm: Any, size: int, *,
                         cmap: str = "viridis") -> Any:
     """|P_ij| of a covariance as an image on a colour ``norm`` (zeros drawn as the lowest
-    colour), in axes of ``size`` x ``size`` entries (a smaller P sits top left); a line
-    after the robot's three rows and columns. Returns the image."""
+    colour), in axes of ``size`` x ``size`` entries (a smaller P sits top left, framed).
+    Returns the image."""
     A = np.abs(np.asarray(P, float))
     A = np.where(A > 0, A, norm.vmin)
     n = A.shape[0]
@@ -99,9 +99,6 @@ def plot_matrix_on_axes(ax: Axes, P: np.ndarray, norm: Any, size: int, *,
     ax.set_xlim(-0.5, size - 0.5)
     ax.set_ylim(size - 0.5, -0.5)
     ax.add_patch(Rectangle((-0.5, -0.5), n, n, fill=False, ec="black", lw=0.8))
-    for v in (2.5,):
-        ax.axhline(v, color="white", lw=0.8, xmax=n / size)
-        ax.axvline(v, color="white", lw=0.8, ymin=1 - n / size)
     ax.grid(False)
     return im
 
@@ -156,7 +153,7 @@ def fusion_over_time_figure(r: L.FusionOverTimeResult) -> Figure:
     top.legend(loc="upper right", ncols=2, fontsize=8.5)
     lo = min((r.z - np.sqrt(r.var)).min(), (r.rec_mean - 2 * s).min())
     hi = max((r.z + np.sqrt(r.var)).max(), (r.rec_mean + 2 * s).max())
-    top.set_ylim(lo - 0.1 * (hi - lo), hi + 0.75 * (hi - lo))  # room for the legend
+    top.set_ylim(lo - 0.1 * (hi - lo), hi + 0.45 * (hi - lo))  # room for the legend
     top.set_title("Fusion over time: the recursion gives the batch weighted least squares")
     dm, dv = r.rec_mean - r.wls_mean, r.rec_var - r.wls_var
     eps = np.finfo(float).eps
@@ -424,7 +421,7 @@ def ekf_slam_figure(r: L.SlamResult) -> Figure:
                 f"estimates,\n95 % ellipses drawn × {r.ellipse_scale:g}")
     cl = r.true_path[r.closure_step]
     ax.plot(cl[0], cl[1], "*", ms=14, color=F.EVENT_COLOUR, mec="white",
-            label=f"loop closure (step {r.closure_step})", zorder=6)
+            label=f"loop closure (step {r.closure_step}, true position)", zorder=4)
     pts = np.vstack([r.true_path[:, :2], r.landmarks])
     lo, hi = pts.min(axis=0) - 3.0, pts.max(axis=0) + 3.0
     ax.set_xlim(lo[0], hi[0])
@@ -480,8 +477,13 @@ def credibility_figure(r: L.CredibilityResult) -> Figure:
         top.text(k + (4 if n % 2 else -4), 1.06, "landmark " + ",\n".join(what), fontsize=8.5,
                  va="bottom", ha="left" if n % 2 else "right", color="0.25")
     top.axhline(r.credibility_min, color="black", ls="--", lw=0.9)
-    top.text(0.995, r.credibility_min + 0.02, f"c_min = {r.credibility_min:g}: removed below",
-             transform=top.get_yaxis_transform(), ha="right", va="bottom", fontsize=9)
+    # the label where no curve crosses the line: midway between the two farthest-apart
+    # crossings (the removals)
+    xs = sorted({0, r.n_steps, *(k for t in r.tracks for k in t.removed)})
+    gap = max(zip(xs[:-1], xs[1:], strict=True), key=lambda g: g[1] - g[0])
+    top.text(0.5 * (gap[0] + gap[1]), r.credibility_min + 0.02,
+             f"c_min = {r.credibility_min:g}: removed below", ha="center", va="bottom",
+             fontsize=9)
     top.set_ylabel("credibility c")
     lo = min(float(t.c.min()) for t in r.tracks if t.c.size)
     top.set_ylim(max(-1.0, min(-0.6, lo - 0.05)), 1.3)
@@ -548,9 +550,12 @@ def grid_figure(r: L.GridResult) -> Figure:
                 plot_modes_on_axes(ax, modes)
             ax.plot(s.truth[0], s.truth[1], "D", ms=13, mfc="none", mec="#00FF66", mew=1.4,
                     label="true position", zorder=5)
+            flat = float(b.max()) <= float(b.min()) * (1.0 + 1e-9)  # uniform, but rounding
             ax.set_title(f"step {s.k}, {what}\nentropy {h:.1f} bit, {s.n_observations} "
                          "observations (ids hidden)" if j else
-                         f"step {s.k}, {what}\nentropy {h:.1f} bit", fontsize=10)
+                         f"step {s.k}, {what}\nentropy {h:.1f} bit"
+                         + (f", uniform: {float(b.max()):.2g} per cell" if flat else ""),
+                         fontsize=10)
             ax.set_xlabel("x [m]")
             ax.set_ylabel("y [m]")
             ax.grid(False)
