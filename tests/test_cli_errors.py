@@ -158,6 +158,10 @@ CASES = [
     ),
     ("perf sizes", {}, ["perf", "ekf", "--sizes", "a,b"], 2, "--sizes"),
     ("dataset show missing", {}, ["dataset", "show", "nope"], 3, "nope"),
+    ("lecture topic unknown", {}, ["lecture", "kalman", "--out", "o"], 2,
+     "unknown lecture topic 'kalman'"),
+    ("lecture out is a file", {"f": "x"}, ["lecture", "fusion", "--out", "f"], 2,
+     "--out f is not a folder"),
 ]
 
 
