@@ -337,7 +337,8 @@ def test_help_lists_every_command(capsys: pytest.CaptureFixture[str]) -> None:
     assert exc.value.code == 0
     text = " ".join(capsys.readouterr().out.split())  # argparse wraps the lines
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    assert set(sub.choices) == {"run", "check", "report", "list", "dataset", "export", "perf"}
+    assert set(sub.choices) == {"run", "check", "report", "list", "dataset", "export", "perf",
+                                "lecture"}
     for name, action in zip(sub.choices, sub._choices_actions, strict=False):
         assert name in text and action.help and action.help in text
 
