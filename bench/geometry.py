@@ -12,6 +12,13 @@ and the range-bearing sensor:
 * measurement model  z = h(x, l) = [range, bearing]          :func:`range_bearing`
 * its inverse        l = g(x, z)                             :func:`landmark_from_range_bearing`
 
+and the group SE_{1+K}(2) of the invariant EKF-SLAM (robot pose and K landmarks as one element,
+stored as the EKF's state vector): :func:`sek2_exp`, :func:`sek2_log`, :func:`sek2_compose`,
+:func:`sek2_inverse`, :func:`sek2_adjoint`, :func:`sek2_retract`, and the conversion of an
+invariant-error covariance to the world-frame additive convention,
+:func:`invariant_to_world_cov` with its Jacobian :func:`invariant_to_world_jacobian` (and back,
+:func:`world_to_invariant_cov`).
+
 Every function returning Jacobians returns the first-order partial derivatives of its
 output with respect to each input, in input order. All functions are pure; none mutates
 its arguments. They take single poses (shape (3,)) because the estimators call them in
@@ -211,3 +218,148 @@ def path_length(poses: ArrayLike) -> Array:
         return np.zeros(0)
     step = np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))
     return np.concatenate([[0.0], np.cumsum(step)])
+
+
+# ----------------------------------------------------------------------------------------------
+# SE_{1+K}(2): the group of the invariant EKF-SLAM (Barrau & Bonnabel 2015)
+#
+# An element chi = (R(theta), p, l_1, ..., l_K) is stored as the EKF's state vector
+# s = [p_x, p_y, theta, l_1x, l_1y, ..., l_Kx, l_Ky] (n = 3 + 2K); as a matrix,
+#     chi = [[R, p, l_1 .. l_K], [0, I_{1+K}]],
+# so chi_a chi_b = (R_a R_b, R_a p_b + p_a, R_a l_ib + l_ia) and chi^-1 = (R^T, -R^T p, -R^T l_i).
+# A tangent vector xi has the same layout, [rho_p (2), phi, rho_1 (2), ..., rho_K (2)], with
+#     xi^ = [[phi J, rho_p, rho_1 .. rho_K], [0, 0]],   J = [[0, -1], [1, 0]],
+#     exp(xi) = (R(phi), V(phi) rho_p, V(phi) rho_1, ..., V(phi) rho_K),
+#     V(phi) = (sin(phi)/phi) I + ((1 - cos(phi))/phi) J   (V(0) = I).
+# The odometry increment u = [dx, dy, dtheta] is the element Gamma(u) = (R(dtheta), [dx, dy],
+# 0, ..., 0): chi Gamma(u) moves the robot by u and leaves the landmarks where they are.
+
+
+def _v_matrix(phi: float) -> tuple[float, float]:
+    """(a, b) with V(phi) = a I + b J: a = sin(phi)/phi, b = (1 - cos(phi))/phi (Taylor near 0)."""
+    if abs(phi) < 1e-6:
+        return 1.0 - phi * phi / 6.0, 0.5 * phi - phi**3 / 24.0
+    return math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
+
+
+def _points(s: Array) -> Array:
+    """The translation columns [p, l_1, ..., l_K] of state vector s, as rows (1 + K, 2)."""
+    return np.concatenate([s[:2], s[3:]]).reshape(-1, 2)
+
+
+def _state(theta: float, pts: Array) -> Array:
+    """The state vector of (R(theta), pts rows [p, l_1, ...])."""
+    flat = pts.reshape(-1)
+    return np.concatenate([flat[:2], [theta], flat[2:]])
+
+
+def sek2_exp(xi: ArrayLike) -> Array:
+    """exp(xi) of SE_{1+K}(2) as a state vector [V(phi) rho_p, phi, V(phi) rho_1, ...].
+
+    phi is returned as given (not wrapped): exp is defined on all of the tangent space.
+    """
+    x = np.asarray(xi, dtype=np.float64)
+    phi = float(x[2])
+    a, b = _v_matrix(phi)
+    V = np.array([[a, -b], [b, a]])
+    return _state(phi, _points(x) @ V.T)
+
+
+def sek2_log(s: ArrayLike) -> Array:
+    """log(chi), the inverse of :func:`sek2_exp` with phi = wrap(theta) in (-pi, pi].
+
+    rho_i = V(phi)^-1 t_i,  V^-1 = (a I - b J) / (a^2 + b^2).
+    """
+    x = np.asarray(s, dtype=np.float64)
+    phi = float(wrap_angle(float(x[2])))
+    a, b = _v_matrix(phi)
+    Vinv = np.array([[a, b], [-b, a]]) / (a * a + b * b)
+    return _state(phi, _points(x) @ Vinv.T)
+
+
+def sek2_compose(a: ArrayLike, b: ArrayLike) -> Array:
+    """chi_a chi_b = (R_a R_b, R_a t_b + t_a) for every translation column t (theta wrapped)."""
+    sa, sb = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if sa.shape != sb.shape:
+        raise ValueError(f"sek2_compose: elements of sizes {sa.shape} and {sb.shape}")
+    R = _rot(float(sa[2]))
+    return _state(wrap_angle(float(sa[2]) + float(sb[2])), _points(sb) @ R.T + _points(sa))
+
+
+def sek2_inverse(a: ArrayLike) -> Array:
+    """chi^-1 = (R^T, -R^T t) for every translation column t."""
+    s = np.asarray(a, dtype=np.float64)
+    R = _rot(float(s[2]))
+    return _state(wrap_angle(-float(s[2])), -_points(s) @ R)
+
+
+def sek2_adjoint(a: ArrayLike) -> Array:
+    """Ad_chi (n, n): Ad_chi xi = (chi xi^ chi^-1)^v, i.e.
+
+      rho_i' = R rho_i - phi J t_i   (every translation column t_i = p, l_1, ..., l_K),
+      phi'   = phi.
+    """
+    s = np.asarray(a, dtype=np.float64)
+    n = s.shape[0]
+    R = _rot(float(s[2]))
+    Ad = np.zeros((n, n))
+    Ad[2, 2] = 1.0
+    for c in [0] + list(range(3, n, 2)):
+        Ad[c:c + 2, c:c + 2] = R
+        Ad[c, 2], Ad[c + 1, 2] = s[c + 1], -s[c]  # -J t = [t_y, -t_x]
+    return Ad
+
+
+def sek2_retract(xi: ArrayLike, s: ArrayLike) -> Array:
+    """exp(xi) chi: the invariant filter's correction (left multiplication), theta wrapped."""
+    return sek2_compose(sek2_exp(xi), s)
+
+
+def invariant_to_world_jacobian(s: ArrayLike) -> Array:
+    """T = d e / d xi at xi = 0, for the world-frame additive error e of chi = exp(xi) chi_hat.
+
+    e = [p - p_hat, wrap(theta - theta_hat), l_i - l_hat_i] (the NEES convention) and, to first
+    order, p = p_hat + rho_p + phi J p_hat, theta = theta_hat + phi, l_i = l_hat_i + rho_i +
+    phi J l_hat_i, so T = I + t e_theta^T with t = [J p_hat, 0, J l_hat_1, ..., J l_hat_K]:
+    the identity plus the heading column [-y, x] at every translation. s (..., n) -> (..., n, n).
+    """
+    x = np.asarray(s, dtype=np.float64)
+    n = x.shape[-1]
+    T = np.broadcast_to(np.eye(n), x.shape + (n,)).copy()
+    cols = [0] + list(range(3, n, 2))
+    for c in cols:
+        T[..., c, 2] = -x[..., c + 1]  # J t = [-t_y, t_x]
+        T[..., c + 1, 2] = x[..., c]
+    return T
+
+
+def invariant_to_world_cov(s: ArrayLike, cov: ArrayLike) -> Array:
+    """The world-frame additive covariance of a state whose invariant-error covariance is cov.
+
+      P_world = T P_inv T^T,   T = :func:`invariant_to_world_jacobian` (s)
+
+    (first order; the error convention of :func:`invariant_to_world_jacobian`). s (..., n) the
+    estimate (a pose followed by any number of landmarks), cov (..., n, n). The one conversion
+    of ``ekf-inv``'s covariances for NEES, StepEstimate and Estimate.
+    """
+    T = invariant_to_world_jacobian(s)
+    P = np.asarray(cov, dtype=np.float64)
+    if P.shape != T.shape:
+        raise ValueError(f"invariant_to_world_cov: state {np.shape(s)} and covariance "
+                         f"{P.shape} do not fit")
+    out = T @ P @ np.swapaxes(T, -1, -2)
+    return 0.5 * (out + np.swapaxes(out, -1, -2))
+
+
+def world_to_invariant_cov(s: ArrayLike, cov: ArrayLike) -> Array:
+    """The inverse of :func:`invariant_to_world_cov`: P_inv = T^-1 P_world T^-T with
+    T^-1 = I - t e_theta^T (e_theta^T t = 0). The invariant filter's prior from a world-frame
+    prior covariance."""
+    T = invariant_to_world_jacobian(s)
+    Tinv = 2.0 * np.eye(T.shape[-1]) - T  # I - t e_theta^T
+    P = np.asarray(cov, dtype=np.float64)
+    if P.shape != T.shape:
+        raise ValueError(f"world_to_invariant_cov: state {np.shape(s)} and covariance "
+                         f"{P.shape} do not fit")
+    out = Tinv @ P @ np.swapaxes(Tinv, -1, -2)
+    return 0.5 * (out + np.swapaxes(out, -1, -2))

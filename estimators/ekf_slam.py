@@ -257,7 +257,7 @@ class EKFSLAM:
         self._counters["gated"] += n_gated
         if self.config.map_management:
             self._manage_map(seen, m_before)
-        pose, cov = self._x[:3].copy(), symmetric_from_lower(self._P[:3, :3])
+        pose, cov = self._x[:3].copy(), self._cov_block(np.arange(3))
         if k == 0:  # the prior pose, corrected by what it saw
             self._poses[0], self._covs[0] = pose, cov
         else:
@@ -272,10 +272,7 @@ class EKFSLAM:
     def finish(self) -> Estimate:
         m = len(self._labels)
         lm = self._x[3:self._n].reshape(m, 2).copy()
-        covs = np.empty((m, 2, 2))
-        for s in range(m):
-            i = 3 + 2 * s
-            covs[s] = symmetric_from_lower(self._P[i:i + 2, i:i + 2])
+        covs = self._view_blocks()[2]
         counters = {k: float(v) for k, v in self._counters.items()}
         counters["landmarks"] = float(m)
         assoc = None
@@ -396,21 +393,14 @@ class EKFSLAM:
         if not slots:
             return [], None
         idx = np.concatenate([np.arange(3)] + [np.arange(3 + 2 * s, 5 + 2 * s) for s in slots])
-        # idx ascending (in_range's order): the block of the lower-stored P is lower-stored
-        # too, so only the block is symmetrised (O(view^2), not O(map^2))
-        P = symmetric_from_lower(self._P[np.ix_(idx, idx)])
+        P = self._cov_block(idx)
         return slots, da.prediction(self._x[:3], L[slots], P, self._R, self._model)
 
     def _predicted_measurements(self) -> tuple[FloatArray, FloatArray]:
         """z_hat (m, 2) and S^-1 (m, 2, 2) for every mapped landmark (current Jacobians)."""
-        m, n, P = len(self._labels), self._n, self._P
+        m, n = len(self._labels), self._n
         zhat, Hr, Hl = self._model.predict(self._x[:3], self._x[3:n].reshape(m, 2))
-        Prr = symmetric_from_lower(P[:3, :3])
-        Plr = P[3:n, :3].reshape(m, 2, 3)
-        i = 3 + 2 * np.arange(m)
-        Pll = np.empty((m, 2, 2))
-        Pll[:, 0, 0], Pll[:, 1, 1] = P[i, i], P[i + 1, i + 1]
-        Pll[:, 0, 1] = Pll[:, 1, 0] = P[i + 1, i]
+        Prr, Plr, Pll = self._view_blocks()
         C = np.einsum("mij,mjk,mlk->mil", Hl, Plr, Hr)  # H_l P_lr H_r^T
         # S = H_r P_rr H_r^T + H_l P_lr H_r^T + (H_l P_lr H_r^T)^T + H_l P_ll H_l^T + R
         S = (np.einsum("mij,jk,mlk->mil", Hr, Prr, Hr) + C + np.transpose(C, (0, 2, 1))
@@ -528,8 +518,7 @@ class EKFSLAM:
         B[:, :n], B[:, n] = W.T, v
         X, _ = scipy.linalg.lapack.dpotrs(c, B, lower=1)  # S^-1 [W^T, v]
         K = X[:, :n].T  # K = W S^-1  (n, 2q)
-        self._x[:n] += K @ v  # x' = x + K v
-        self._x[2] = geo.wrap_angle(self._x[2])
+        self._correct(K @ v)  # x' = x + K v
         M = K @ (0.5 * S) - W  # P' = P + K M^T + M K^T   (Joseph form)
         sym_rank_update(P, n, K, M)
         nis = float(v @ X[:, n])  # v^T S^-1 v
@@ -625,6 +614,34 @@ class EKFSLAM:
         self._n = n2
         self._counters["removed"] += len(slots)
         self._on_remove(removed)
+
+    # ---------------------------------------------------------------- error coordinates
+
+    def _correct(self, dx: FloatArray) -> None:
+        """Hook: apply the correction dx = K v (n,) to the mean: x' = x + dx, heading wrapped
+        (``ekf-inv`` moves along the group instead)."""
+        n = self._n
+        self._x[:n] += dx
+        self._x[2] = geo.wrap_angle(self._x[2])
+
+    def _cov_block(self, idx: IntArray) -> FloatArray:
+        """Hook: the WORLD-frame covariance of state entries idx (ascending, the robot's
+        0, 1, 2 first), full symmetric (len(idx), len(idx)). Here P is that covariance; idx
+        ascending makes the block of the lower-stored P lower-stored too, so only the block is
+        symmetrised (O(len(idx)^2), not O(n^2))."""
+        return symmetric_from_lower(self._P[np.ix_(idx, idx)])
+
+    def _view_blocks(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Hook: WORLD-frame P_rr (3, 3), P_lr (m, 2, 3) and P_ll (m, 2, 2) of every mapped
+        landmark (O(m))."""
+        m, n, P = len(self._labels), self._n, self._P
+        Prr = symmetric_from_lower(P[:3, :3])
+        Plr = P[3:n, :3].reshape(m, 2, 3).copy()
+        i = 3 + 2 * np.arange(m)
+        Pll = np.empty((m, 2, 2))
+        Pll[:, 0, 0], Pll[:, 1, 1] = P[i, i], P[i + 1, i + 1]
+        Pll[:, 0, 1] = Pll[:, 1, 0] = P[i + 1, i]
+        return Prr, Plr, Pll
 
     # ---------------------------------------------------------------- linearisation policy
 

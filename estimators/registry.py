@@ -34,6 +34,7 @@ from slamcmp import UsageError, validate
 BUILTIN_MODULES = (
     "slamcmp.estimators.ekf_slam",
     "slamcmp.estimators.ekf_variants",
+    "slamcmp.estimators.ekf_invariant",
     "slamcmp.estimators.ekf_localization",
     "slamcmp.estimators.localization_grid",
     "slamcmp.estimators.localization_mcl",
