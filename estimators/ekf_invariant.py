@@ -73,6 +73,7 @@ from slamcmp.estimators.ekf_linalg import sym_rank_update, symmetric_from_lower
 from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
 from slamcmp.estimators.registry import register
 
+_I3 = np.eye(3)
 _GR = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # G_r = [I_2, 0]: rho_new = rho_p + ...
 
 
@@ -158,9 +159,8 @@ class InvariantEKF(EKFSLAM):
         if not np.isfinite(x_new).all():
             raise EstimatorError(f"step {self._k}: non-finite pose after prediction")
         self._x[:3] = x_new
-        _, Gr = self._propagation_jacobians(x_r, u, x_new)  # F = I: nothing to apply
-        G = noise_jacobian(self._x[:n])
-        G[:3] = Gr
+        G = noise_jacobian(self._x[:n])  # landmark rows [0, -J l_i]
+        _, G[:3] = self._propagation_jacobians(x_r, u, x_new)  # F = I: nothing to apply
         sym_rank_update(P, n, G, 0.5 * (G @ Q))  # P' = P + G Q G^T
         self._after_predict(x_new)
 
@@ -168,7 +168,7 @@ class InvariantEKF(EKFSLAM):
         self, x_post: FloatArray, u: FloatArray, x_pred: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """(F_rr, G_r) = (I_3, [[R', -J p'], [0, 1]]) at the predicted pose x_pred."""
-        return np.eye(3), noise_jacobian(x_pred)
+        return _I3, noise_jacobian(x_pred)
 
     # ---------------------------------------------------------------- steps 2-5
 

@@ -55,6 +55,12 @@ Linearisation points (the only difference between ``ekf`` and its variants):
   augmentation) at the ground truth, handed over only through :meth:`IdealEKF.attach_oracle`;
   innovations still use the estimates. It is a reference, not a real estimator.
 
+``ekf-inv`` (:mod:`slamcmp.estimators.ekf_invariant`) keeps these equations in other
+coordinates: P is the covariance of the right-invariant error on SE_{1+K}(2). It overrides the
+prediction and the Jacobian hooks, and the hooks of the error coordinates: ``_correct`` (how
+K v moves the mean), ``_cov_block`` and ``_view_blocks`` (world-frame covariance blocks for the
+outputs and for nn / jcbb matching).
+
 Performance figures: :mod:`slamcmp.estimators.ekf_perf` (``slamcmp perf ekf``).
 """
 

@@ -45,7 +45,8 @@ def circle_scenario(
 
     Pose 0 is (radius, 0, pi/2) exactly; the prior is centred on it. Odometry u = u_true (+) n,
     n ~ N(0, Q) with Q from ``noise``; observations z = h(x_true, l) + N(0, R) for landmarks
-    within the sensor's range and field of view. ``vanish``: {landmark id: step from which it is
+    within the sensor's range and field of view, in the sensor's model (range-bearing, or the
+    point model when ``sensor.model == "point"``). ``vanish``: {landmark id: step from which it is
     gone}. ``spurious_per_step``: clutter detections (id -1) uniform in range/bearing.
     noise_free: measurements are exact (the models still carry the nominal Q and R).
     """
@@ -77,7 +78,11 @@ def circle_scenario(
             r, b = geo.range_bearing(poses[k], l)
             if not sensor.min_range <= r <= sensor.max_range or abs(b) > sensor.fov / 2:
                 continue
-            if not noise_free:
+            if sensor.model == "point":  # z = C^T (l - p) + n, n ~ N(0, R_xy)
+                r, b = sensor.measurement.h1(poses[k], l)
+                if not noise_free:
+                    r, b = np.array([r, b]) + np.linalg.cholesky(sensor.R) @ rng.normal(size=2)
+            elif not noise_free:
                 r += rng.normal(0.0, sensor.sigma_range)
                 b = geo.wrap_angle(b + rng.normal(0.0, sensor.sigma_bearing))
             st.append(k)
