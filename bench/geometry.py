@@ -311,8 +311,28 @@ def sek2_adjoint(a: ArrayLike) -> Array:
 
 
 def sek2_retract(xi: ArrayLike, s: ArrayLike) -> Array:
-    """exp(xi) chi: the invariant filter's correction (left multiplication), theta wrapped."""
-    return sek2_compose(sek2_exp(xi), s)
+    """exp(xi) chi: the invariant filter's correction (left multiplication), theta wrapped.
+
+      theta' = wrap(theta + phi),   t_i' = R(phi) t_i + V(phi) rho_i   (every t_i = p, l_1, ...)
+
+    (= sek2_compose(sek2_exp(xi), s), written out: O(n) without temporaries per column).
+    """
+    x = np.asarray(s, dtype=np.float64)
+    d = np.asarray(xi, dtype=np.float64)
+    if x.shape != d.shape:
+        raise ValueError(f"sek2_retract: tangent {d.shape} and element {x.shape} differ")
+    phi = float(d[2])
+    a, b = _v_matrix(phi)
+    c, sn = math.cos(phi), math.sin(phi)
+    out = np.empty_like(x)
+    # R t + V rho with R = [[c, -sn], [sn, c]], V = [[a, -b], [b, a]]
+    out[0] = c * x[0] - sn * x[1] + a * d[0] - b * d[1]
+    out[1] = sn * x[0] + c * x[1] + b * d[0] + a * d[1]
+    out[2] = wrap_angle(float(x[2]) + phi)
+    tx, ty, rx, ry = x[3::2], x[4::2], d[3::2], d[4::2]
+    out[3::2] = c * tx - sn * ty + a * rx - b * ry
+    out[4::2] = sn * tx + c * ty + b * rx + a * ry
+    return out
 
 
 def invariant_to_world_jacobian(s: ArrayLike) -> Array:

@@ -124,6 +124,9 @@ def test_exp_log_compose_inverse_are_the_matrix_ones():
         np.testing.assert_allclose(_matrix(geo.sek2_inverse(a)), np.linalg.inv(_matrix(a)),
                                    atol=1e-12)
         np.testing.assert_allclose(geo.sek2_retract(np.zeros(3 + 2 * K), a), a, atol=1e-15)
+        xi = rng.normal(size=3 + 2 * K)
+        np.testing.assert_allclose(geo.sek2_retract(xi, a),
+                                   geo.sek2_compose(geo.sek2_exp(xi), a), atol=1e-12)
 
 
 def test_adjoint_is_the_conjugation_and_its_derivative():
@@ -355,6 +358,19 @@ def test_outputs_are_the_world_frame_conversion_of_the_state():
     m = len(labels)
     np.testing.assert_allclose(Plr, Pw[3:, :3].reshape(m, 2, 3), atol=1e-15)
     np.testing.assert_allclose(Prr, Pw[:3, :3], atol=1e-15)
+    # and so matching sees S = H P H^T + R with the invariant H and P (nn and jcbb alike)
+    zhat, Sinv = f._predicted_measurements()
+    slots, pred = f._joint_prediction()
+    for s_ in range(m):
+        i = 3 + 2 * s_
+        Hr, Hl = f._measurement_jacobians(s_)
+        H = np.zeros((2, x.shape[0]))
+        H[:, :3], H[:, i:i + 2] = Hr, Hl
+        S = H @ P @ H.T + sc.sensor.R
+        np.testing.assert_allclose(np.linalg.inv(Sinv[s_]), S, rtol=1e-9)
+        if s_ in slots:
+            np.testing.assert_allclose(np.linalg.inv(pred.Sinv[slots.index(s_)]), S, rtol=1e-9)
+    assert slots
 
 
 # ------------------------------------------------------------------ the linearised system
