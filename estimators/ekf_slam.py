@@ -524,7 +524,7 @@ class EKFSLAM:
         B[:, :n], B[:, n] = W.T, v
         X, _ = scipy.linalg.lapack.dpotrs(c, B, lower=1)  # S^-1 [W^T, v]
         K = X[:, :n].T  # K = W S^-1  (n, 2q)
-        self._correct(K @ v)  # x' = x + K v
+        self._correct(K @ v)  # x' = x + K v  (ekf-inv: x' = exp(K v) x)
         M = K @ (0.5 * S) - W  # P' = P + K M^T + M K^T   (Joseph form)
         sym_rank_update(P, n, K, M)
         nis = float(v @ X[:, n])  # v^T S^-1 v
@@ -639,10 +639,10 @@ class EKFSLAM:
 
     def _view_blocks(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Hook: WORLD-frame P_rr (3, 3), P_lr (m, 2, 3) and P_ll (m, 2, 2) of every mapped
-        landmark (O(m))."""
+        landmark (O(m); read-only, P_lr may be a view of P)."""
         m, n, P = len(self._labels), self._n, self._P
         Prr = symmetric_from_lower(P[:3, :3])
-        Plr = P[3:n, :3].reshape(m, 2, 3).copy()
+        Plr = P[3:n, :3].reshape(m, 2, 3)  # a view: read, never written
         i = 3 + 2 * np.arange(m)
         Pll = np.empty((m, 2, 2))
         Pll[:, 0, 0], Pll[:, 1, 1] = P[i, i], P[i + 1, i + 1]

@@ -460,8 +460,9 @@ def point_circle_study():
 
 
 def test_invariant_filter_stays_in_the_band_where_ekf_does_not(point_circle_study):
-    # measured: ekf-inv pose ANEES 3.2, 99 % of steps inside [2.02, 4.16], heading 1.06;
-    # ekf 4.4 with 45 % inside, optimistic, heading 1.9
+    # measured (stacked): ekf-inv pose ANEES 3.19 with 99 % of the steps inside [2.02, 4.16],
+    # heading 1.07 (99.7 %); ekf 4.55 with 51 % inside, above the band for good from step 248,
+    # heading 2.07 (44 %)
     inv_pose, inv_head = point_circle_study["ekf-inv"]
     ekf_pose, ekf_head = point_circle_study["ekf"]
     assert inv_pose.frac_inside >= 0.9, inv_pose.frac_inside
