@@ -459,6 +459,7 @@ def point_circle_study():
                 cm.monte_carlo(np.array([h for _, h in v]), 1)) for k, v in res.items()}
 
 
+@pytest.mark.slow
 def test_invariant_filter_stays_in_the_band_where_ekf_does_not(point_circle_study):
     # measured (stacked): ekf-inv pose ANEES 3.19 with 99 % of the steps inside [2.02, 4.16],
     # heading 1.07 (99.7 %); ekf 4.55 with 51 % inside, above the band for good from step 248,
