@@ -8,6 +8,7 @@ point-model circle; step 0, per-observation covariances, unknown association, th
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from test_ekf_support import circle_scenario
 from slamcmp import geometry as geo
 from slamcmp.cli import main
 from slamcmp.datasets import catalogue
+from slamcmp.datasets.io import load_scenario
 from slamcmp.datasets.types import (
     Observations,
     OdometryNoise,
@@ -500,6 +502,19 @@ def test_step_zero_updates_without_predicting():
     for step in list(sc.steps())[:3]:
         inv.step(step)
     assert inv.trajectory().shape == (4, 3)
+
+
+def test_step_zero_through_the_runner_on_planar_slam_example():
+    # GTSAM's PlanarSLAMExample (a step-0 sighting of landmark 1, range-bearing): it is used,
+    # and the first pose's covariance is the standard EKF's (augmentation from the prior)
+    s = load_scenario(Path(__file__).parent / "data" / "planar_slam_example")
+    runs = [run_estimator(registry.make(name), s, name=name) for name in ("ekf", "ekf-inv")]
+    e, i = runs
+    assert i.ok, i.message
+    assert i.associations[0] == 1 and i.final.landmark_ids.tolist() == [1, 2]
+    assert i.final.poses.shape == (3, 3)
+    np.testing.assert_allclose(i.online_covs[0], e.online_covs[0], atol=1e-15)
+    np.testing.assert_allclose(i.online_poses, e.online_poses, atol=0.05)
 
 
 def test_per_observation_covariances_are_used():
