@@ -1,5 +1,5 @@
-"""EKF-SLAM, the lecture's stochastic map (``ekf``); its consistency variants (FEJ and ideal,
-:mod:`slamcmp.estimators.ekf_variants`) change only the linearisation points.
+"""EKF-SLAM, the lecture's stochastic map (``ekf``); its consistency variants (FEJ, OC and
+ideal, :mod:`slamcmp.estimators.ekf_variants`) change only the linearisation points.
 
 The state is the robot pose and two coordinates per mapped landmark,
 ``x = [x_r (3), l_1 (2), ..., l_m (2)]`` (world frame, metres / radians), with the full
@@ -51,6 +51,11 @@ Linearisation points (the only difference between ``ekf`` and its variants):
   The innovation v = z - h(x_hat, l_hat) still uses the current estimates. These Jacobians
   keep the unobservable subspace of the linearised system (global translation and rotation)
   of dimension three, which the standard EKF loses.
+* ``ekf-oc`` (:class:`OCEKF`), the observability-constrained EKF of the same authors (IJRR
+  2010): Phi_k = [[I_2, J (p_{k+1|k} - p*_k)], [0, 1]] and H at (x_{k+1|k}, l*_i), with p*_k and
+  l*_i the points closest to the current estimates under the constraint H N = 0 for the
+  propagated null space N (closed form in :func:`~slamcmp.estimators.ekf_variants.oc_points`);
+  FEJ's points are one feasible choice.
 * ``ekf-ideal`` (:class:`IdealEKF`): every Jacobian (propagation, noise, measurement,
   augmentation) at the ground truth, handed over only through :meth:`IdealEKF.attach_oracle`;
   innovations still use the estimates. It is a reference, not a real estimator.

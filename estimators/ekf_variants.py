@@ -1,12 +1,37 @@
 """The consistency variants of EKF-SLAM: the same filter, other linearisation points.
 
 * ``ekf-fej``: first-estimates Jacobians (Huang, Mourikis & Roumeliotis 2008/2010);
+* ``ekf-oc``: the observability-constrained EKF (Huang, Mourikis & Roumeliotis, IJRR 29(5),
+  2010): linearisation points as close as possible to the current estimates subject to the
+  constraint that the linearised system keeps its 3-dim unobservable subspace (FEJ's points
+  are one feasible choice, so FEJ is a special case);
 * ``ekf-ideal``: every Jacobian at the ground truth (a reference; the truth arrives through the
   oracle channel only).
 
-Both override the Jacobian hooks of :class:`~slamcmp.estimators.ekf_slam.EKFSLAM`
+All override the Jacobian hooks of :class:`~slamcmp.estimators.ekf_slam.EKFSLAM`
 (``_propagation_jacobians``, ``_measurement_jacobians``, ``_augmentation_jacobians``) and keep
-every equation of the filter itself.
+every equation of the filter itself; innovations always use the current estimates.
+
+The OC-EKF in one place (J = [[0, -1], [1, 0]], p the robot position, l_i landmark i):
+
+* the unobservable directions the linearised system must keep are the columns of
+      N_k = [[I_2, J a_k], [0, 1], [I_2, J b_1], ..., [I_2, J b_m]]     (3 columns)
+  (translation, rotation about the origin); a_0 = p_0 (the prior mean), and N is propagated
+  by the filter's own Jacobians: N_{k+1} = Phi_k N_k, a new landmark's block is G_r N_k's robot
+  block (b_i = a_k + (l_i - p) with G_r = [I_2, J (l_i - p)] at the current estimate);
+* propagation k -> k+1:  Phi_k = [[I_2, J (p_{k+1|k} - p*_k)], [0, 1]],  so
+  a_{k+1} = a_k + p_{k+1|k} - p*_k; the noise Jacobian stays at x_{k|k};
+* measurement at k+1:  H = dh/dx at (x_{k+1|k}, l*_i), every model with h = f(C^T (l - p)):
+      H_r = -H_L C^T [I_2, J (l*_i - p_{k+1|k})],  H_l = H_L C^T
+  so H N_{k+1} = H_L C^T J ((b_i - a_{k+1}) - (l*_i - p_{k+1|k})): zero iff
+      l*_i - p*_k = b_i - a_k =: d_i                                   (the constraint)
+* the closed form (:func:`oc_points`): for the landmarks O observed at k+1 (m of them),
+      min ||p*_k - p_{k|k}||^2 + sum_{i in O} ||l*_i - l_{i,k|k}||^2   s.t.  l*_i - p*_k = d_i
+  with e_i = (l_{i,k|k} - p_{k|k}) - d_i (the constraint's violation at the estimates):
+      p*_k = p_{k|k} + sum_i e_i / (m + 1),   l*_i = l_{i,k|k} - e_i + sum_j e_j / (m + 1)
+  (Lagrange multipliers lambda_i = 2 e_i - 2 sum_j e_j / (m + 1)). With no observation
+  p*_k = p_{k|k} (the standard EKF's Phi); FEJ's points (p*_k = p_{k|k-1}, l*_i = l_i^first)
+  satisfy the same constraint but are not the closest.
 """
 
 from __future__ import annotations
@@ -15,8 +40,9 @@ import numpy as np
 
 from slamcmp import EstimatorError, UsageError
 from slamcmp import geometry as geo
-from slamcmp.datasets.types import FloatArray, ScenarioInfo
-from slamcmp.estimators.base import TruthOracle
+from slamcmp.datasets.types import FloatArray, ScenarioInfo, Step
+from slamcmp.estimators import association as da
+from slamcmp.estimators.base import StepEstimate, TruthOracle
 from slamcmp.estimators.ekf_slam import EKFSLAM, EKFConfig
 from slamcmp.estimators.registry import register
 
@@ -67,6 +93,114 @@ class FEJEKF(EKFSLAM):
 
     def _measurement_jacobians(self, s: int) -> tuple[FloatArray, FloatArray]:
         return self._model.jacobians1(self._prior, self._first[self._labels[s]])
+
+
+def oc_points(p: FloatArray, L: FloatArray, D: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The OC-EKF's closed-form linearisation points (Huang, Mourikis & Roumeliotis 2010).
+
+    argmin over p* (2,), l*_i (2,) of ||p* - p||^2 + sum_i ||l*_i - l_i||^2
+    subject to l*_i - p* = D_i for every i:
+
+        e_i = (l_i - p) - D_i,  e_bar = sum_i e_i / (m + 1)
+        p*  = p + e_bar,        l*_i = l_i - e_i + e_bar
+
+    p (2,) robot position estimate, L (m, 2) landmark estimates, D (m, 2) the differences the
+    constraint prescribes. Returns (p*, L*). With m = 0: (p, empty).
+    """
+    p = np.asarray(p, dtype=np.float64)
+    L = np.asarray(L, dtype=np.float64).reshape(-1, 2)
+    e = (L - p) - np.asarray(D, dtype=np.float64).reshape(-1, 2)  # violations at the estimates
+    e_bar = e.sum(axis=0) / (L.shape[0] + 1)
+    return p + e_bar, L - e + e_bar
+
+
+@register(
+    "ekf-oc",
+    summary=("OC-EKF (Huang, Mourikis & Roumeliotis 2010): linearisation points closest to the "
+             "estimates under the observability constraint"),
+    family="filter",
+    config=EKFConfig,
+)
+class OCEKF(EKFSLAM):
+    """Observability-constrained EKF (``ekf-oc``; Huang, Mourikis & Roumeliotis, IJRR 2010).
+
+    Keeps the null space N_k = [[I, J a], [0, 1], [I, J b_i], ...] of the linearised system
+    (module docstring): a (2,) for the robot, b_i (2,) per landmark, propagated with the
+    filter's own Jacobians.
+
+    Propagation:  Phi_k = [[I, J (p_{k+1|k} - p*_k)], [0, 1]] with p*_k from :func:`oc_points`
+                  over the landmarks expected at k+1 (under known association the step's ids
+                  that are mapped; otherwise those within sensor range of x_{k+1|k}); noise
+                  Jacobian J2 A at x_{k|k}; then a <- a + p_{k+1|k} - p*_k.
+    Measurement:  H at (x_{k+1|k}, l*_i) with l*_i = p_{k+1|k} + (b_i - a), so that H N = 0;
+                  for the expected landmarks l*_i is the closed form's; for any other it is
+                  the point that satisfies the constraint with p*_k fixed. The same H for
+                  every observation of the step (also with sequential updates).
+    Augmentation: at the current estimate; it sets b_i = a + (l_i - p).
+    Innovations use the current estimates; unknown-association matching uses the
+    current-estimate Jacobians (as in FEJ).
+    """
+
+    def _on_reset(self, info: ScenarioInfo) -> None:
+        mean = np.asarray(info.prior_mean, dtype=np.float64)
+        self._prior = mean.copy()  # x_{k|k-1}
+        self._a = mean[:2].copy()  # robot block of N: [[I, J a], [0, 1]]
+        self._b: dict[int, FloatArray] = {}  # landmark blocks of N: [I, J b_i]
+        self._expected: list[int] | None = None  # slots expected at the coming update
+
+    def step(self, step: Step) -> StepEstimate:
+        """As :meth:`EKFSLAM.step`; under known association the step's mapped ids are the
+        landmarks the propagation's closed form is solved for."""
+        if self.config.association == "known":
+            ids = np.unique(np.asarray(step.landmark_id, dtype=np.int64)).tolist()
+            self._expected = [self._slot[v] for v in ids if v in self._slot]
+        try:
+            return super().step(step)
+        finally:
+            self._expected = None
+
+    def set_state(self, x: FloatArray, P: FloatArray, labels: list[int]) -> None:
+        """As :meth:`EKFSLAM.set_state`; the null space restarts at the given state
+        (a = p, b_i = l_i)."""
+        self._a = np.asarray(x, dtype=np.float64)[:2].copy()
+        self._b = {}
+        super().set_state(x, P, labels)
+
+    def _after_predict(self, x_pred: FloatArray) -> None:
+        self._prior = x_pred.copy()
+
+    def _on_new_landmark(self, label: int, l: FloatArray) -> None:
+        # G_r = [I, J (l - p)] at the current estimate: the new block of N is [I, J (a + l - p)]
+        self._b[label] = self._a + (l - self._x[:2])
+
+    def _on_remove(self, labels: list[int]) -> None:
+        for v in labels:
+            self._b.pop(v, None)
+
+    def _expected_slots(self, x_pred: FloatArray) -> list[int]:
+        if self._expected is not None:
+            return self._expected
+        m = len(self._labels)
+        L = self._x[3:self._n].reshape(m, 2)
+        return da.in_range(x_pred, L, self._sensor.max_range, 0.0).tolist()
+
+    def _propagation_jacobians(
+        self, x_post: FloatArray, u: FloatArray, x_pred: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        slots = self._expected_slots(x_pred)
+        idx = np.array([3 + 2 * s for s in slots], dtype=np.int64)
+        L = np.column_stack([self._x[idx], self._x[idx + 1]]) if slots else np.zeros((0, 2))
+        D = np.array([self._b[self._labels[s]] for s in slots]).reshape(-1, 2) - self._a  # d_i
+        p_star, _ = oc_points(x_post[:2], L, D)  # closest to p_{k|k}, l_{k|k} under l* - p* = d
+        d = x_pred[:2] - p_star
+        self._a = self._a + d  # N_{k+1} = Phi_k N_k: a <- a + (p_{k+1|k} - p*_k)
+        _, J2 = geo.compose_jacobians(x_post, u)
+        return _j1_from_displacement(d), J2 @ geo.perturbation_jacobian(u)
+
+    def _measurement_jacobians(self, s: int) -> tuple[FloatArray, FloatArray]:
+        # l* - p_{k+1|k} = b_i - a_{k+1}  <=>  H N_{k+1} = 0
+        l_star = self._prior[:2] + (self._b[self._labels[s]] - self._a)
+        return self._model.jacobians1(self._prior, l_star)
 
 
 @register(
