@@ -283,14 +283,14 @@ def sek2_compose(a: ArrayLike, b: ArrayLike) -> Array:
     if sa.shape != sb.shape:
         raise ValueError(f"sek2_compose: elements of sizes {sa.shape} and {sb.shape}")
     R = _rot(float(sa[2]))
-    return _state(wrap_angle(float(sa[2]) + float(sb[2])), _points(sb) @ R.T + _points(sa))
+    return _state(float(wrap_angle(float(sa[2]) + float(sb[2]))), _points(sb) @ R.T + _points(sa))
 
 
 def sek2_inverse(a: ArrayLike) -> Array:
     """chi^-1 = (R^T, -R^T t) for every translation column t."""
     s = np.asarray(a, dtype=np.float64)
     R = _rot(float(s[2]))
-    return _state(wrap_angle(-float(s[2])), -_points(s) @ R)
+    return _state(float(wrap_angle(-float(s[2]))), -_points(s) @ R)
 
 
 def sek2_adjoint(a: ArrayLike) -> Array:
