@@ -24,6 +24,8 @@ from matplotlib.figure import Figure  # noqa: E402
 ESTIMATOR_COLOURS: dict[str, str] = {
     "ekf": "#D55E00",
     "ekf-fej": "#E69F00",
+    "ekf-oc": "#B8860B",
+    "ekf-inv": "#9467BD",
     "ekf-ideal": "#999999",
     "ekf-loc": "#CC79A7",
     "isam2": "#0072B2",

@@ -99,8 +99,23 @@ def test_study_suite_is_packaged_with_the_literature_setup() -> None:
     suite = config.load_suite("consistency")
     assert suite.seeds >= 50
     kinds = {e.kind for e in suite.estimators}
-    assert {"ekf", "ekf-fej", "ekf-ideal", "isam2", "fixed-lag", "batch"} <= kinds
+    assert {"ekf", "ekf-fej", "ekf-oc", "ekf-inv", "ekf-ideal", "isam2", "batch"} <= kinds
+    by_name = {s.name: s for s in suite.scenarios}
+    assert set(by_name) == {"huang2010", "circle"} and by_name["huang2010"].seeds is None
+    assert set(by_name["huang2010"].estimators) == {"ekf", "ekf-fej", "ekf-oc", "ekf-inv",
+                                                   "ekf-ideal"}
     r = catalogue.recipe("circle")
     assert (r.speed, r.dt, r.sensor.max_range) == (0.25, 1.0, 5.0)
     recipe_file = Path(catalogue.__file__).with_name("scenarios") / "circle.toml"
     assert "Huang" in recipe_file.read_text()
+    # the authors' simulator (main.m, rws.m, gen_map.m of github.com/rpng/ocekf-slam)
+    h = catalogue.recipe("huang2010")
+    assert (h.dt, h.steps, h.speed, h.trajectory.radius) == (1.0, 2500, 0.25, 10.0)
+    v = 0.25
+    assert h.odometry.sigma_v == pytest.approx(0.05 * v / math.sqrt(2.0), rel=1e-12)
+    assert h.odometry.sigma_omega == pytest.approx(2.0 * math.sqrt(2.0) * 0.05 * v, rel=1e-12)
+    assert (h.sensor.model, h.sensor.sigma_x, h.sensor.sigma_y) == ("point", 0.1, 0.1)
+    assert (h.sensor.min_range, h.sensor.max_range, h.sensor.fov_deg) == (0.5, 5.0, 360.0)
+    assert (h.landmarks.count, h.landmarks.min_offset, h.landmarks.max_offset) == (20, 0.5, 5.0)
+    assert h.landmarks.seed is not None  # one map for every run, as main.m
+    assert (h.prior.sigma_xy, h.prior.sigma_theta) == (1e-4, 1e-4)
