@@ -78,11 +78,11 @@ def test_observability_keeping_filters_are_closer_to_the_band_than_the_ekf(
         study: pd.DataFrame) -> None:
     ekf_pose = _v(study, "ekf", "anees_pose_mean")
     ekf_head = _v(study, "ekf", "anees_head_mean")
-    ekf_inside = _v(study, "ekf", "anees_pose_frac_inside")
+    ekf_pos = _v(study, "ekf", "anees_pos_mean")
     for est in KEEPERS:
         assert _v(study, est, "anees_pose_mean") < ekf_pose, est
         assert _v(study, est, "anees_head_mean") < ekf_head, est
-        assert _v(study, est, "anees_pose_frac_inside") > ekf_inside, est
+        assert _v(study, est, "anees_pos_mean") < ekf_pos, est
 
 
 def test_fej_oc_and_invariant_stay_with_the_ideal_ekf(study: pd.DataFrame) -> None:
