@@ -363,12 +363,7 @@ def invariant_to_world_cov(s: ArrayLike, cov: ArrayLike) -> Array:
     of ``ekf-inv``'s covariances for NEES, StepEstimate and Estimate.
     """
     T = invariant_to_world_jacobian(s)
-    P = np.asarray(cov, dtype=np.float64)
-    if P.shape != T.shape:
-        raise ValueError(f"invariant_to_world_cov: state {np.shape(s)} and covariance "
-                         f"{P.shape} do not fit")
-    out = T @ P @ np.swapaxes(T, -1, -2)
-    return 0.5 * (out + np.swapaxes(out, -1, -2))
+    return _congruence(T, cov, "invariant_to_world_cov", s)
 
 
 def world_to_invariant_cov(s: ArrayLike, cov: ArrayLike) -> Array:
@@ -377,9 +372,13 @@ def world_to_invariant_cov(s: ArrayLike, cov: ArrayLike) -> Array:
     prior covariance."""
     T = invariant_to_world_jacobian(s)
     Tinv = 2.0 * np.eye(T.shape[-1]) - T  # I - t e_theta^T
+    return _congruence(Tinv, cov, "world_to_invariant_cov", s)
+
+
+def _congruence(T: Array, cov: ArrayLike, who: str, s: ArrayLike) -> Array:
+    """T P T^T, symmetrised (ValueError naming ``who`` when P does not fit T)."""
     P = np.asarray(cov, dtype=np.float64)
     if P.shape != T.shape:
-        raise ValueError(f"world_to_invariant_cov: state {np.shape(s)} and covariance "
-                         f"{P.shape} do not fit")
-    out = Tinv @ P @ np.swapaxes(Tinv, -1, -2)
+        raise ValueError(f"{who}: state {np.shape(s)} and covariance {P.shape} do not fit")
+    out = T @ P @ np.swapaxes(T, -1, -2)
     return 0.5 * (out + np.swapaxes(out, -1, -2))

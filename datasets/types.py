@@ -143,8 +143,25 @@ class LandmarkEvent:
     to: tuple[float, float] | None = None
 
 
+class _RangeBearingColumns:
+    """``range`` and ``bearing``: the two columns of ``z`` (m, 2) read under the range-bearing
+    model."""
+
+    z: FloatArray
+
+    @property
+    def range(self) -> FloatArray:
+        """z[:, 0]: the range [m] under the range-bearing model."""
+        return self.z[:, 0]
+
+    @property
+    def bearing(self) -> FloatArray:
+        """z[:, 1]: the bearing [rad] under the range-bearing model."""
+        return self.z[:, 1]
+
+
 @dataclass(frozen=True)
-class Observations:
+class Observations(_RangeBearingColumns):
     """All observations of a scenario, one row each, sorted by step.
 
     step (K,) int in 0..N (step 0: made at the prior pose, before any motion); landmark_id (K,)
@@ -160,16 +177,6 @@ class Observations:
 
     def __len__(self) -> int:
         return int(self.step.shape[0])
-
-    @property
-    def range(self) -> FloatArray:
-        """z[:, 0]: the range [m] under the range-bearing model."""
-        return self.z[:, 0]
-
-    @property
-    def bearing(self) -> FloatArray:
-        """z[:, 1]: the bearing [rad] under the range-bearing model."""
-        return self.z[:, 1]
 
     @staticmethod
     def empty() -> Observations:
@@ -225,7 +232,7 @@ class ScenarioInfo:
 
 
 @dataclass(frozen=True)
-class Step:
+class Step(_RangeBearingColumns):
     """One step k: odometry from pose k-1 to k (body frame, (3,), covariance Q (3x3)) and the
     observations made at pose k: landmark_id (m,), z (m, 2) in the sensor's model, cov (m, 2, 2)
     per observation or None (the sensor's R holds).
@@ -240,16 +247,6 @@ class Step:
     landmark_id: IntArray
     z: FloatArray
     cov: FloatArray | None = None
-
-    @property
-    def range(self) -> FloatArray:
-        """z[:, 0]: the ranges [m] under the range-bearing model."""
-        return self.z[:, 0]
-
-    @property
-    def bearing(self) -> FloatArray:
-        """z[:, 1]: the bearings [rad] under the range-bearing model."""
-        return self.z[:, 1]
 
     def R(self, i: int, default: FloatArray) -> FloatArray:
         """The covariance of observation i: its own when the data gives one, else ``default``

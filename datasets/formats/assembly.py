@@ -388,45 +388,29 @@ def _merge_gtsam_obs(g: GraphFile) -> list[Measurement]:
 
 
 def cross_check_g2o_observations(g: GraphFile) -> None:
-    """In a g2o file of ours, the exact SLAMCMP_OBS (or, written before them, SLAMCMP_BR)
-    lines must match the EDGE_SE2_XY lines."""
+    """In a g2o file of ours, the exact observation lines (SLAMCMP_OBS, or SLAMCMP_BR in files
+    written before them) must match the EDGE_SE2_XY lines one for one: the same pose, landmark
+    and body-frame point (the point itself under the point model, the range-bearing row
+    converted otherwise)."""
     if g.ext.obs_rows:
-        _cross_check_obs_rows(g)
-        return
-    ext_obs = [m for m in g.ext.observations if m.landmark >= 0]
-    if len(ext_obs) != len(g.measurements):
-        where = g.ext.meta_line.where() if g.ext.meta_line else str(g.path)
-        raise InputError(
-            f"{where}: {len(ext_obs)} SLAMCMP_BR landmark lines but {len(g.measurements)} "
-            "EDGE_SE2_XY lines (was the graph edited? delete the SLAMCMP lines to import the "
-            "graph lines alone)")
-    for a, b in zip(ext_obs, g.measurements, strict=True):
-        px, py = a.range * math.cos(a.bearing), a.range * math.sin(a.bearing)
-        tol = 1e-9 * (1.0 + a.range)
-        assert b.xy is not None
-        if (a.pose, a.landmark) != (b.pose, b.landmark) or abs(px - b.xy[0]) > tol or abs(
-            py - b.xy[1]
-        ) > tol:
-            raise a.line.error(
-                f"does not match the EDGE_SE2_XY at line {b.line.number} (was the graph "
-                "edited? delete the SLAMCMP lines to import the graph lines alone)")
-
-
-def _cross_check_obs_rows(g: GraphFile) -> None:
-    """SLAMCMP_OBS landmark rows against the EDGE_SE2_XY lines, one for one: the same pose,
-    landmark and body-frame point (the point itself under the point model, the range-bearing
-    row converted otherwise)."""
-    assert g.ext.meta is not None
-    point = g.ext.meta["sensor"].get("model", "range-bearing") == "point"
-    rows = [r for r in g.ext.obs_rows if r[2] >= 0]
+        assert g.ext.meta is not None
+        point = g.ext.meta["sensor"].get("model", "range-bearing") == "point"
+        rows = [(line, k, lid, (z[0], z[1]) if point else
+                 (z[0] * math.cos(z[1]), z[0] * math.sin(z[1])))
+                for line, k, lid, z, _ in g.ext.obs_rows if lid >= 0]
+        tag = "SLAMCMP_OBS"
+    else:
+        rows = [(m.line, m.pose, m.landmark, (m.range * math.cos(m.bearing),
+                                              m.range * math.sin(m.bearing)))
+                for m in g.ext.observations if m.landmark >= 0]
+        tag = "SLAMCMP_BR"
     if len(rows) != len(g.measurements):
         where = g.ext.meta_line.where() if g.ext.meta_line else str(g.path)
         raise InputError(
-            f"{where}: {len(rows)} SLAMCMP_OBS landmark lines but {len(g.measurements)} "
+            f"{where}: {len(rows)} {tag} landmark lines but {len(g.measurements)} "
             "EDGE_SE2_XY lines (was the graph edited? delete the SLAMCMP lines to import the "
             "graph lines alone)")
-    for (line, k, lid, z, _), b in zip(rows, g.measurements, strict=True):
-        px, py = (z[0], z[1]) if point else (z[0] * math.cos(z[1]), z[0] * math.sin(z[1]))
+    for (line, k, lid, (px, py)), b in zip(rows, g.measurements, strict=True):
         tol = 1e-9 * (1.0 + math.hypot(px, py))
         assert b.xy is not None
         if (k, lid) != (b.pose, b.landmark) or abs(px - b.xy[0]) > tol or abs(
