@@ -1,5 +1,7 @@
 """Bad input through the real command line: one line on stderr, exit code 2 or 3, never a
-traceback (run in a subprocess, so an uncaught exception would show)."""
+traceback. Every case runs through ``slamcmp.cli.main`` in this process (an uncaught exception
+fails the test); one case per command family also runs as ``python -m slamcmp`` in a
+subprocess, so the process's own exit code and its whole stderr are checked too."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from slamcmp.baseline import config_digest
+from slamcmp.cli import main
 
 FIVE_SEEDS = {"name": "demo", "seeds": 5}
 GOOD_SUITE = "seeds = 1\n[[scenario]]\nname='t'\nsource='loop'\n[[estimator]]\nname='ekf'\n"
@@ -165,10 +168,49 @@ CASES = [
 ]
 
 
+# One case per command also runs in a real process (exit codes 2 and 3 both among them).
+IN_A_PROCESS = [c for c in CASES if c[0] in ("suite not utf-8", "no baseline for the suite",
+                                                "no run dir", "perf sizes",
+                                                "dataset show missing")]
+
+
+def _files(tmp_path: Path, files: dict[str, str | bytes]) -> None:
+    for rel, text in files.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        _write(tmp_path / rel, text)
+
+
+def _one_error_line(stderr: str, needle: str) -> None:
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("slamcmp: error: "), stderr
+    assert needle in lines[0]
+
+
 @pytest.mark.parametrize(
     ("name", "files", "argv", "code", "needle"), CASES, ids=[c[0] for c in CASES]
 )
 def test_bad_input_gives_one_line_and_an_exit_code(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    name: str,
+    files: dict[str, str | bytes],
+    argv: list[str],
+    code: int,
+    needle: str,
+) -> None:
+    _files(tmp_path, files)
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == code, capsys.readouterr().err
+    _one_error_line(capsys.readouterr().err, needle)
+
+
+@pytest.mark.parametrize(
+    ("name", "files", "argv", "code", "needle"),
+    IN_A_PROCESS,
+    ids=[c[0] for c in IN_A_PROCESS],
+)
+def test_bad_input_through_the_process_boundary(
     tmp_path: Path,
     name: str,
     files: dict[str, str | bytes],
@@ -176,11 +218,7 @@ def test_bad_input_gives_one_line_and_an_exit_code(
     code: int,
     needle: str,
 ) -> None:
-    for rel, text in files.items():
-        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
-        _write(tmp_path / rel, text)
+    _files(tmp_path, files)
     out = _slamcmp(*argv, cwd=tmp_path)
-    lines = out.stderr.strip().splitlines()
     assert out.returncode == code, out.stderr
-    assert len(lines) == 1 and lines[0].startswith("slamcmp: error: "), out.stderr
-    assert needle in lines[0]
+    _one_error_line(out.stderr, needle)

@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 from slamcmp import InputError
+from slamcmp.cli import main
 from slamcmp.datasets.catalogue import describe_source, generate, is_path_source
 from slamcmp.datasets.formats.g2o import write_g2o
 from slamcmp.datasets.io import save_scenario
@@ -23,6 +24,16 @@ from slamcmp.runner import data_suite
 def _slamcmp(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "slamcmp", *args], capture_output=True,
                           text=True, cwd=cwd, timeout=300)
+
+
+def _main(*args: str, cwd: Path, monkeypatch: pytest.MonkeyPatch,
+          capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """``slamcmp ARGS`` run from ``cwd`` in this process: (exit code, stderr)."""
+    capsys.readouterr()
+    with monkeypatch.context() as mp:
+        mp.chdir(cwd)
+        code = main(list(args))
+    return code, capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +47,9 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_run_data_on_a_folder_writes_the_run_directory_and_refuses_changed_data(
-        data: Path, tmp_path: Path) -> None:
+        data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # the first run through the real command line; the resumes in this process
     r = _slamcmp("run", "--data", str(data / "mine"), "--estimator", "ekf", "--estimator",
                  "isam2", "--out", "r", "--progress", "none", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -51,9 +64,10 @@ def test_run_data_on_a_folder_writes_the_run_directory_and_refuses_changed_data(
     assert set(rec["files"]) >= {"scenario.json", "odometry.csv", "observations.csv"}
     assert all(v.startswith("sha256:") for v in rec["files"].values())
     # the same data: resume is a no-op
-    again = _slamcmp("run", "--data", str(data / "mine"), "--estimator", "ekf", "--estimator",
-                     "isam2", "--out", "r", "--resume", "--progress", "none", cwd=tmp_path)
-    assert again.returncode == 0, again.stderr
+    code, err = _main("run", "--data", str(data / "mine"), "--estimator", "ekf", "--estimator",
+                      "isam2", "--out", "r", "--resume", "--no-report", "--progress", "none",
+                      cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    assert code == 0, err
     # changed data: refused in one line naming the file
     obs = data / "mine" / "observations.csv"
     saved = obs.read_bytes()
@@ -62,25 +76,30 @@ def test_run_data_on_a_folder_writes_the_run_directory_and_refuses_changed_data(
         cells = lines[1].split(",")
         cells[-1] = "0.123\n"  # another bearing in the first observation
         obs.write_text("".join([lines[0], ",".join(cells), *lines[2:]]))
-        r2 = _slamcmp("run", "--data", str(data / "mine"), "--estimator", "ekf",
-                      "--estimator", "isam2", "--out", "r", "--resume", cwd=tmp_path)
+        code, stderr = _main("run", "--data", str(data / "mine"), "--estimator", "ekf",
+                             "--estimator", "isam2", "--out", "r", "--resume", cwd=tmp_path,
+                             monkeypatch=monkeypatch, capsys=capsys)
     finally:
         obs.write_bytes(saved)
-    assert r2.returncode != 0
-    err = r2.stderr.strip().splitlines()
-    assert len(err) == 1 and "observations.csv changed" in err[0] and "Traceback" not in r2.stderr
+    assert code != 0
+    err = stderr.strip().splitlines()
+    assert len(err) == 1 and "observations.csv changed" in err[0] and "Traceback" not in stderr
 
 
-def test_run_data_on_a_g2o_file(data: Path, tmp_path: Path) -> None:
-    r = _slamcmp("run", "--data", str(data / "mine.g2o"), "--estimator", "ekf", "--out", "g",
-                 "--progress", "none", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+def test_run_data_on_a_g2o_file(data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                capsys: pytest.CaptureFixture[str]) -> None:
+    code, err = _main("run", "--data", str(data / "mine.g2o"), "--estimator", "ekf", "--out",
+                      "g", "--jobs", "1", "--progress", "none", cwd=tmp_path,
+                      monkeypatch=monkeypatch, capsys=capsys)
+    assert code == 0, err
     assert (tmp_path / "g" / "report" / "index.html").is_file()
     rec = json.loads((tmp_path / "g" / "manifest.json").read_text())["config"]["recipes"]
     assert rec["mine"]["format"] == "g2o" and list(rec["mine"]["files"]) == ["mine.g2o"]
 
 
-def test_bad_data_is_one_error_and_leaves_no_run_directory(data: Path, tmp_path: Path) -> None:
+def test_bad_data_is_one_error_and_leaves_no_run_directory(
+        data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "bad"
     save_scenario(generate("loop", 1, overrides={"steps": 30}), bad)
     odo = bad / "odometry.csv"
@@ -89,20 +108,25 @@ def test_bad_data_is_one_error_and_leaves_no_run_directory(data: Path, tmp_path:
     assert r.returncode != 0 and "odometry.csv" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "r").exists()
-    missing = _slamcmp("run", "--data", "nothere", cwd=tmp_path)
-    assert missing.returncode != 0 and "no such dataset folder or file" in missing.stderr
-    both = _slamcmp("run", "quick", "--data", str(bad), cwd=tmp_path)
-    assert both.returncode != 0 and "not both" in both.stderr
+    code, err = _main("run", "--data", "nothere", cwd=tmp_path, monkeypatch=monkeypatch,
+                      capsys=capsys)
+    assert code != 0 and "no such dataset folder or file" in err
+    code, err = _main("run", "quick", "--data", str(bad), cwd=tmp_path, monkeypatch=monkeypatch,
+                      capsys=capsys)
+    assert code != 0 and "not both" in err
 
 
-def test_suites_name_data_relative_to_the_suite_file(data: Path, tmp_path: Path) -> None:
+def test_suites_name_data_relative_to_the_suite_file(
+        data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
     suite = data / "mine-suite.toml"
     suite.write_text('seeds = 1\n[[scenario]]\nname = "folder"\nsource = "mine"\n'
                      '[[scenario]]\nname = "file"\nsource = "./mine.g2o"\n'
                      '[[estimator]]\nname = "ekf"\n')
-    r = _slamcmp("run", str(suite), "--out", "s", "--no-report", "--progress", "none",
-                 cwd=tmp_path)  # run from elsewhere: the paths are the suite's
-    assert r.returncode == 0, r.stderr
+    code, err = _main("run", str(suite), "--out", "s", "--no-report", "--jobs", "1",
+                      "--progress", "none", cwd=tmp_path,  # from elsewhere: the suite's paths
+                      monkeypatch=monkeypatch, capsys=capsys)
+    assert code == 0, err
     m = pd.read_csv(tmp_path / "s" / "metrics.csv")
     assert set(m.scenario) == {"folder", "file"}
     # both give the same data: the same numbers (timings aside)
@@ -116,7 +140,9 @@ def test_suites_name_data_relative_to_the_suite_file(data: Path, tmp_path: Path)
         describe_source(str(data / "mine"), {"steps": 10})
 
 
-def test_data_suite_defaults_and_report_on_a_dataset_folder(data: Path, tmp_path: Path) -> None:
+def test_data_suite_defaults_and_report_on_a_dataset_folder(
+        data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
     s = data_suite(data / "mine")
     expected = [sp.name for sp in registry.specs()
                 if sp.family in ("filter", "smoother") and not sp.oracle]
@@ -128,5 +154,6 @@ def test_data_suite_defaults_and_report_on_a_dataset_folder(data: Path, tmp_path
         data_suite(tmp_path / "nothing")
     assert is_path_source("./x") and is_path_source("a.g2o") and not is_path_source("loop")
     assert not is_path_source("data:victoria") and not is_path_source("r.toml")
-    r = _slamcmp("report", str(data / "mine"), cwd=tmp_path)
-    assert r.returncode != 0 and "is a dataset folder, not a run directory" in r.stderr
+    code, err = _main("report", str(data / "mine"), cwd=tmp_path, monkeypatch=monkeypatch,
+                      capsys=capsys)
+    assert code != 0 and "is a dataset folder, not a run directory" in err
