@@ -37,11 +37,12 @@ def tiny_suite(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def quick_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The packaged default suite, run once (all cores), with its report."""
+    """The packaged default suite, run once (all cores), without its report: a test that reads
+    the report builds it (`slamcmp report`), after the check it shows."""
     from slamcmp import runner
 
     out = tmp_path_factory.mktemp("runs") / "quick"
-    runner.run_suite("quick", jobs=os.cpu_count() or 1, out=out, progress="none")
+    runner.run_suite("quick", jobs=os.cpu_count() or 1, out=out, report=False, progress="none")
     return out
 
 

@@ -374,7 +374,7 @@ def test_a_deliberately_broken_estimator_fails_the_check(tmp_path: Path, quick_r
         broken, estimators=(dataclasses.replace(ekf, options={"measurement_noise_scale": 0.5}),)
     )
     out = tmp_path / "broken"
-    runner.run_suite(broken, jobs=2, out=out, report=False, progress="none")
+    runner.run_suite(broken, jobs=1, out=out, report=False, progress="none")
     from slamcmp import UsageError
     from slamcmp.baseline import load_baseline, packaged_path
     from slamcmp.rules import load_rules
@@ -488,7 +488,8 @@ def test_force_replaces_a_run_but_never_a_foreign_folder(tiny_suite: Path, tmp_p
     assert _cli_run(tiny_suite, foreign, "--force", "--seeds", "1") == 2
     assert (foreign / "thesis.tex").exists()
     out = tmp_path / "run"
-    assert _cli_run(tiny_suite, out, "--seeds", "1", "--estimator", "ekf") == 0
+    one = ("--seeds", "1", "--estimator", "ekf", "--jobs", "1")  # one trial: no worker pool
+    assert _cli_run(tiny_suite, out, *one) == 0
     (out / "trials" / "stale.npz").write_bytes(b"")
-    assert _cli_run(tiny_suite, out, "--force", "--seeds", "1", "--estimator", "ekf") == 0
+    assert _cli_run(tiny_suite, out, "--force", *one) == 0
     assert sorted(store.finished_ids(out)) == ["tiny-loop__ekf__s000"]
