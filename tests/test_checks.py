@@ -263,12 +263,12 @@ def test_missing_or_nan_values_fail_and_findings_hold() -> None:
     # the consistency findings: an EKF that became consistent breaks "ekf-overconfident"
     found = checks.evaluate_rules(nan.assign(scenario="circle"), _baseline((), "consistency"),
                                   rules, suite="consistency", alpha=0.05)
-    over = [r for r in found if r.rule == "ekf-overconfident"]
+    over = [r for r in found if r.rule == "ekf-overconfident" and r.scenario == "circle"]
     assert [(r.metric, r.status) for r in over] == [
         ("anees_pose_verdict_code", "pass"), ("anees_head_verdict_code", "missing")]
     assert {r.rule for r in found} == {"smoother-consistent", "ideal-consistent",
                                        "ekf-overconfident", "fej-below-ekf",
-                                       "window-overconfident"}
+                                       "keeper-below-ekf", "keeper-heading-consistent"}
 
 
 def test_config_difference_says_what_differs_in_one_line() -> None:

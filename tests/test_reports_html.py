@@ -262,13 +262,15 @@ def test_consistency_table_is_metrics_csv(soup, metrics: pd.DataFrame, scenario:
     anchor, table = _consistency(soup, scenario)
     assert anchor.get_text() == "Consistency study (2 seeds)"
     head, rows = _table(table)
-    assert head[3] == head[7] == "95% band"
+    assert head[3] == head[9] == "95% band" and head[7] == "inside band"
     assert [(r[0], r[1]) for r in rows] == [
         ("ekf", "online"), ("ekf", "final"), ("ekf-ideal (reference)", "online"),
         ("ekf-ideal (reference)", "final"), ("batch", "final")]
     for r in rows:
         e, ph = r[0].replace(" (reference)", ""), r[1]
-        for i, d in ((2, "pose"), (6, "head")):
+        assert r[6] == fmt(_cross(metrics, scenario, e, ph, "anees_pos_mean"))
+        assert r[7] == pct(_cross(metrics, scenario, e, ph, "anees_pos_frac_inside"))
+        for i, d in ((2, "pose"), (8, "head")):
             def x(stat: str, d: str = d, e: str = e, ph: str = ph) -> float:
                 return _cross(metrics, scenario, e, ph, f"anees_{d}_{stat}")
             assert r[i] == fmt(x("mean"))

@@ -99,7 +99,7 @@ def test_study_suite_is_packaged_with_the_literature_setup() -> None:
     suite = config.load_suite("consistency")
     assert suite.seeds >= 50
     kinds = {e.kind for e in suite.estimators}
-    assert {"ekf", "ekf-fej", "ekf-oc", "ekf-inv", "ekf-ideal", "isam2", "batch"} <= kinds
+    assert {"ekf", "ekf-fej", "ekf-oc", "ekf-inv", "ekf-ideal", "isam2"} <= kinds
     by_name = {s.name: s for s in suite.scenarios}
     assert set(by_name) == {"huang2010", "circle"} and by_name["huang2010"].seeds is None
     assert set(by_name["huang2010"].estimators) == {"ekf", "ekf-fej", "ekf-oc", "ekf-inv",
