@@ -288,8 +288,8 @@ class GraphBuilder:
         """
         k = int(step.k)
         where = f"step {k}: "
-        expect = self.k + 1 if self.started else (0, 1)
-        if k != expect and not (not self.started and k in (0, 1)):
+        if (k != self.k + 1) if self.started else k not in (0, 1):
+            expect = self.k + 1 if self.started else "0 or 1"
             raise EstimatorError(f"{where}steps must come in order; expected step {expect}")
         given = labels is not None
         ids = np.asarray(step.landmark_id if labels is None else labels, dtype=np.int64)
